@@ -1,0 +1,293 @@
+//! `felis`: the command-line front of Felis. Headless runs, sweeps and benchmarks now;
+//! the live server grows here.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use felis_sim::experiment::{self, Protocol, Report};
+use felis_sim::{Leg, ParamSet};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    name = "felis",
+    version,
+    about = "Neuromechanical cat locomotion: Maufroy et al. (2008) leg controller on a rapier2d hind-leg rig"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// One headless run; prints gait figures.
+    Run(RunArgs),
+    /// One run per Psi value, in parallel on all cores.
+    Sweep(SweepArgs),
+    /// Headless real-time factor of a walk with no logging.
+    Bench(BenchArgs),
+    /// Print a parameter set (resolved) as JSON.
+    Params {
+        #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
+        params: String,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LegArg {
+    Left,
+    Right,
+}
+
+impl From<LegArg> for Leg {
+    fn from(l: LegArg) -> Self {
+        match l {
+            LegArg::Left => Leg::Left,
+            LegArg::Right => Leg::Right,
+        }
+    }
+}
+
+#[derive(Args, Clone)]
+struct Common {
+    /// Parameter set: an embedded name (spec, tuned, oscillator) or a JSON file.
+    #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
+    params: String,
+    /// Time step (s); default: the parameter set's.
+    #[arg(long)]
+    dt: Option<f64>,
+    /// Simulated duration (s).
+    #[arg(long, default_value_t = 30.0)]
+    duration: f64,
+    /// Gait figures are means over steps after this time (s).
+    #[arg(long, default_value_t = 5.0)]
+    warmup: f64,
+    /// Which leg's first step is evoked.
+    #[arg(long, value_enum, default_value = "left")]
+    first_leg: LegArg,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Constant descending drive Psi in [0, 1].
+    #[arg(long, conflicts_with = "psi_schedule")]
+    psi: Option<f64>,
+    /// Psi changes within the run: "0:0.1,10:0.4,20:0.1" (time s : Psi).
+    #[arg(long)]
+    psi_schedule: Option<String>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Args)]
+struct SweepArgs {
+    /// START:END:STEP, inclusive.
+    #[arg(long, default_value = "0.05:0.45:0.05")]
+    psi: String,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    #[arg(long, default_value_t = 0.25)]
+    psi: f64,
+    #[arg(long, default_value_t = 30.0)]
+    duration: f64,
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
+    params: String,
+}
+
+/// A run report with the wall-clock figures the pure library cannot know.
+#[derive(Serialize)]
+struct Timed {
+    #[serde(flatten)]
+    report: Report,
+    wall_s: f64,
+    realtime_factor: f64,
+}
+
+fn load_params(name: &str) -> Result<ParamSet> {
+    if name.ends_with(".json") || std::path::Path::new(name).is_file() {
+        let text = std::fs::read_to_string(name).with_context(|| format!("reading {name}"))?;
+        ParamSet::from_json(&text).map_err(|e| anyhow::anyhow!("{name}: {e}"))
+    } else {
+        ParamSet::named(name).map_err(|e| anyhow::anyhow!("{e}"))
+    }
+}
+
+fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
+    if !(common.duration.is_finite() && common.duration > 0.0) {
+        bail!("--duration must be > 0");
+    }
+    if !(common.warmup.is_finite() && common.warmup >= 0.0) {
+        bail!("--warmup must be >= 0");
+    }
+    Ok(Protocol {
+        psi_schedule: schedule,
+        duration_s: common.duration,
+        warmup_s: common.warmup,
+        first_leg: common.first_leg.into(),
+        first_step_at_s: experiment::DEFAULT_FIRST_STEP_AT,
+    })
+}
+
+fn timed_run(
+    params: ParamSet,
+    dt: Option<f64>,
+    p: &Protocol,
+    progress: impl FnMut(&felis_sim::Simulation),
+) -> Result<Timed> {
+    let start = Instant::now();
+    let (_, report) =
+        experiment::run(params, dt, p, progress).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let wall_s = start.elapsed().as_secs_f64();
+    let sim_s = report.steps_simulated as f64 * report.dt_s;
+    Ok(Timed {
+        realtime_factor: sim_s / wall_s.max(1e-9),
+        wall_s,
+        report,
+    })
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.digits$}"))
+}
+
+fn print_table(runs: &[Timed]) {
+    println!(
+        "{:>5} {:>7} {:>6} {:>5} | {:>4} {:>7} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>4} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>6}",
+        "psi", "speed", "lag", "fall", "nL", "stanceL", "swingL", "periodL", "dutyL", "AEP_L", "PEP_L", "nR", "stanceR", "swingR", "dutyR", "AEP_R", "PEP_R", "RTF"
+    );
+    for t in runs {
+        let r = &t.report;
+        let (l, rt) = (&r.figures.legs.left, &r.figures.legs.right);
+        println!(
+            "{:>5.2} {:>7.3} {:>6} {:>5} | {:>4} {:>7.3} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>4} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>6.1}",
+            r.psi, r.figures.speed_m_s, opt(r.figures.phase_lag, 2), opt(r.fall_time_s, 1),
+            l.steps, l.stance_s, l.swing_s, l.period_s, l.duty, l.aep_m, l.pep_m,
+            rt.steps, rt.stance_s, rt.swing_s, rt.duty, rt.aep_m, rt.pep_m, t.realtime_factor
+        );
+        for s in r.segments.iter().flatten() {
+            println!(
+                "  segment {:>5.1}-{:<5.1} psi {:.2}: speed {:.3} m/s, lag {}, duty L {:.2} R {:.2}, period L {:.3} s",
+                s.t_start_s, s.t_end_s, s.psi, s.figures.speed_m_s, opt(s.figures.phase_lag, 2),
+                s.figures.legs.left.duty, s.figures.legs.right.duty, s.figures.legs.left.period_s
+            );
+        }
+    }
+}
+
+fn parse_range(s: &str) -> Result<Vec<f64>> {
+    let parts: Vec<f64> = s
+        .split(':')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--psi `{s}`: expected START:END:STEP"))?;
+    let [a, b, step] = parts[..] else {
+        bail!("--psi `{s}`: expected START:END:STEP")
+    };
+    if step.is_nan()
+        || step <= 0.0
+        || b < a
+        || !(0.0..=1.0).contains(&a)
+        || !(0.0..=1.0).contains(&b)
+    {
+        bail!("--psi `{s}`: need 0 <= START <= END <= 1 and STEP > 0");
+    }
+    let n = ((b - a) / step + 1e-9).floor() as usize;
+    Ok((0..=n)
+        .map(|i| ((a + i as f64 * step) * 1e6).round() / 1e6)
+        .collect())
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Run(a) => {
+            let schedule = match (&a.psi_schedule, a.psi) {
+                (Some(s), _) => Protocol::parse_schedule(s)
+                    .map_err(|e| anyhow::anyhow!("--psi-schedule: {e}"))?,
+                (None, p) => {
+                    let psi = p.unwrap_or(0.25);
+                    if !(0.0..=1.0).contains(&psi) {
+                        bail!("--psi must be in [0, 1]");
+                    }
+                    vec![(0.0, psi)]
+                }
+            };
+            let p = protocol(&a.common, schedule)?;
+            let t = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_| {})?;
+            if a.common.json {
+                println!("{}", serde_json::to_string_pretty(&t)?);
+            } else {
+                print_table(std::slice::from_ref(&t));
+            }
+        }
+        Cmd::Sweep(a) => {
+            let psis = parse_range(&a.psi)?;
+            let params = load_params(&a.common.params)?;
+            let bar = indicatif::ProgressBar::new((psis.len() as f64 * a.common.duration) as u64);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} simulated s ({eta} left)",
+                )
+                .expect("valid template"),
+            );
+            let runs: Vec<Timed> = psis
+                .par_iter()
+                .map(|&psi| {
+                    let p = protocol(&a.common, vec![(0.0, psi)])?;
+                    let mut last = 0.0;
+                    timed_run(params.clone(), a.common.dt, &p, |sim| {
+                        if sim.time() - last >= 1.0 {
+                            last = sim.time();
+                            bar.inc(1);
+                        }
+                    })
+                })
+                .collect::<Result<_>>()?;
+            bar.finish_and_clear();
+            if a.common.json {
+                println!("{}", serde_json::to_string_pretty(&runs)?);
+            } else {
+                print_table(&runs);
+            }
+        }
+        Cmd::Bench(a) => {
+            let params = load_params(&a.params)?;
+            let p = Protocol::constant(a.psi, a.duration);
+            let mut rtfs = Vec::new();
+            for _ in 0..a.repeats.max(1) {
+                let t = timed_run(params.clone(), None, &p, |_| {})?;
+                eprintln!(
+                    "  {:.2} s wall, {:.1}x real time, fallen {}",
+                    t.wall_s, t.realtime_factor, t.report.fallen
+                );
+                rtfs.push(t.realtime_factor);
+            }
+            rtfs.sort_by(f64::total_cmp);
+            let median = rtfs[rtfs.len() / 2];
+            let dt = params.sim.dt_ms.value * 1e-3;
+            println!(
+                "{}",
+                serde_json::json!({
+                    "bench": "headless walk, no logging, one thread",
+                    "psi": a.psi, "duration_s": a.duration, "dt_s": dt,
+                    "realtime_factor_median": median,
+                    "steps_per_s_median": median / dt,
+                    "realtime_factors": rtfs,
+                })
+            );
+        }
+        Cmd::Params { params } => println!("{}", load_params(&params)?.to_json()),
+    }
+    Ok(())
+}

@@ -1,0 +1,415 @@
+//! The rig of Fig. 8 in rapier2d (f64): a rail-guided support, the spine+pelvis hinged to it,
+//! and two three-link hind legs hanging from the same hip point, as one multibody (reduced
+//! coordinates). Only the toe spheres collide, and only with the ground.
+//!
+//! Frames: x forward, y up, ground at y = 0. Every link's origin sits at its proximal joint
+//! and its local x axis points along the link, so a link's rotation is its absolute angle.
+
+use crate::params::BodyParams;
+use rapier2d_f64::prelude::*;
+
+/// Left, right.
+pub const LEGS: [&str; 2] = ["left", "right"];
+/// Link names of a leg, proximal first.
+pub const LINKS: [&str; 3] = ["thigh", "shank", "foot"];
+
+/// Map from relative link rotation (child minus parent, CCW) to extension, per joint:
+/// hip theta1 = -rel, knee theta2 = pi + rel, ankle theta3 = pi - rel.
+const EXT_SIGN: [f64; 3] = [-1.0, 1.0, -1.0];
+const EXT_OFFSET: [f64; 3] = [0.0, std::f64::consts::PI, std::f64::consts::PI];
+
+const TOE_GROUP: Group = Group::GROUP_1;
+const GROUND_GROUP: Group = Group::GROUP_2;
+
+/// A pose in the plane: position and angle (rad, CCW from +x).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Pose2 {
+    pub x: f64,
+    pub y: f64,
+    pub angle: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Leg {
+    links: [RigidBodyHandle; 3],
+    toe: ColliderHandle,
+}
+
+/// Passive joint properties.
+#[derive(Debug, Clone, Copy)]
+struct Passive {
+    damping: f64,
+    k_limit: f64,
+    c_limit: f64,
+    /// (lower, upper) absolute limits in extension angle (rad).
+    limits: [(f64, f64); 3],
+}
+
+pub struct Body {
+    world: PhysicsWorld,
+    ground_collider: ColliderHandle,
+    support: RigidBodyHandle,
+    trunk: RigidBodyHandle,
+    legs: [Leg; 2],
+    /// Trunk-local hip point (rear of the spine).
+    hip_local: Vector,
+    /// Trunk-local spine centre (where "spine" perturbations act).
+    spine_centre_local: Vector,
+    lengths: [f64; 3],
+    neutral: [f64; 3],
+    passive: Passive,
+    wheel_damping: f64,
+    touch_distance: f64,
+}
+
+/// Rotate a vector by an angle.
+fn rot(v: Vector, a: f64) -> Vector {
+    let (s, c) = a.sin_cos();
+    Vector::new(c * v.x - s * v.y, s * v.x + c * v.y)
+}
+
+fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI
+}
+
+impl Body {
+    pub fn new(p: &BodyParams, dt: f64, solver_iterations: usize) -> Self {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, -9.81);
+        world.integration_parameters.dt = dt;
+        world.integration_parameters.num_solver_iterations = solver_iterations.max(1);
+        // The rig is ~0.2 m tall: scale rapier's tolerances (prediction distance, allowed
+        // penetration) to decimetres, and keep contact data fresh for the touch sensor.
+        world.integration_parameters.length_unit = 0.1;
+        world.integration_parameters.contact_recycling = false;
+
+        let t = &p.trunk;
+        let h = t.hinge_height.value;
+        let ground = world.insert_body(RigidBodyBuilder::fixed());
+        let ground_collider = world.insert_collider(
+            ColliderBuilder::cuboid(1.0e4, 0.5)
+                .translation(Vector::new(0.0, -0.5))
+                .friction(p.ground.friction.value)
+                .collision_groups(InteractionGroups::new(
+                    GROUND_GROUP,
+                    TOE_GROUP,
+                    InteractionTestMode::And,
+                )),
+            Some(ground),
+        );
+
+        // Support: a cart on the rail. Rotation is locked by the prismatic joint.
+        let ms = t.support_mass.value;
+        let support = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, h))
+                .additional_mass_properties(MassProperties::new(Vector::ZERO, ms, ms * 0.01 * 0.01))
+                .can_sleep(false),
+        );
+        world
+            .multibody_joints
+            .insert(
+                ground,
+                support,
+                PrismaticJointBuilder::new(Vector::X)
+                    .local_anchor1(Vector::new(0.0, h))
+                    .local_anchor2(Vector::ZERO),
+                true,
+            )
+            .expect("rail joint");
+
+        // Spine + pelvis: one rigid body with origin at the front hinge, spine pointing back.
+        let l = t.spine_length.value;
+        let (m_sp, m_pe) = (t.spine_mass.value, t.pelvis_mass.value);
+        let m = m_sp + m_pe;
+        let com = (m_sp * (-l / 2.0) + m_pe * (-l)) / m;
+        // Spine as a slender rod, pelvis as a point mass at the rear end.
+        let inertia =
+            m_sp * l * l / 12.0 + m_sp * (-l / 2.0 - com).powi(2) + m_pe * (-l - com).powi(2);
+        let trunk = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(0.0, h))
+                .additional_mass_properties(MassProperties::new(Vector::new(com, 0.0), m, inertia))
+                .can_sleep(false),
+        );
+        world
+            .multibody_joints
+            .insert(support, trunk, RevoluteJointBuilder::new(), true)
+            .expect("spine hinge");
+        let hip_local = Vector::new(-l, 0.0);
+        let hip = Vector::new(-l, h);
+
+        let segs = [&p.segments.thigh, &p.segments.shank, &p.segments.foot];
+        let lengths = segs.map(|s| s.length.value);
+        let neutral = p.neutral_deg.as_array().map(|d| d.value.to_radians());
+        // Absolute link angles at neutral with a level spine (angle 0).
+        let rel = [0, 1, 2].map(|j| (neutral[j] - EXT_OFFSET[j]) / EXT_SIGN[j]);
+        let mut angles = [0.0; 3];
+        let mut parent_angle = 0.0;
+        for j in 0..3 {
+            angles[j] = parent_angle + rel[j];
+            parent_angle = angles[j];
+        }
+        let toe_r = p.toe_radius.value;
+        let legs = [0, 1].map(|_| {
+            let mut parent = trunk;
+            let mut anchor1 = hip_local;
+            let mut origin = hip;
+            let mut links = [trunk; 3];
+            for j in 0..3 {
+                let s = segs[j];
+                let (len, side, mass) = (s.length.value, s.side.value, s.mass.value);
+                let inertia = mass * (len * len + side * side) / 12.0;
+                let body = world.insert_body(
+                    RigidBodyBuilder::dynamic()
+                        .translation(origin)
+                        .rotation(angles[j])
+                        .additional_mass_properties(MassProperties::new(
+                            Vector::new(len / 2.0, 0.0),
+                            mass,
+                            inertia,
+                        ))
+                        .can_sleep(false),
+                );
+                // The joint frame carries the neutral angle: joint coordinate 0 = neutral.
+                let mut joint: GenericJoint =
+                    RevoluteJointBuilder::new().contacts_enabled(false).into();
+                joint.set_local_frame1(Pose::new(anchor1, rel[j]));
+                world
+                    .multibody_joints
+                    .insert(parent, body, joint, true)
+                    .expect("leg joint");
+                links[j] = body;
+                parent = body;
+                anchor1 = Vector::new(len, 0.0);
+                origin += rot(Vector::new(len, 0.0), angles[j]);
+            }
+            // The touch sensor: a small sphere at the foot tip (digitigrade contact).
+            let toe = world.insert_collider(
+                ColliderBuilder::ball(toe_r)
+                    .translation(Vector::new(lengths[2], 0.0))
+                    .density(0.0)
+                    .friction(p.ground.friction.value)
+                    .collision_groups(InteractionGroups::new(
+                        TOE_GROUP,
+                        GROUND_GROUP,
+                        InteractionTestMode::And,
+                    )),
+                Some(links[2]),
+            );
+            Leg { links, toe }
+        });
+
+        let lim = p.joints.limits_deg.as_array();
+        let passive = Passive {
+            damping: p.joints.damping.value,
+            k_limit: p.joints.limit_stiffness.value,
+            c_limit: p.joints.limit_damping.value,
+            limits: [0, 1, 2].map(|j| {
+                (
+                    neutral[j] + lim[j].flex.value.to_radians(),
+                    neutral[j] + lim[j].extend.value.to_radians(),
+                )
+            }),
+        };
+        Self {
+            world,
+            ground_collider,
+            support,
+            trunk,
+            legs,
+            hip_local,
+            spine_centre_local: Vector::new(-l / 2.0, 0.0),
+            lengths,
+            neutral,
+            passive,
+            wheel_damping: t.wheel_damping.value,
+            touch_distance: p.touch_distance.value,
+        }
+    }
+
+    fn angle(&self, h: RigidBodyHandle) -> f64 {
+        self.world.bodies[h].rotation().angle()
+    }
+
+    fn angvel(&self, h: RigidBodyHandle) -> f64 {
+        self.world.bodies[h].angvel()
+    }
+
+    /// Joint angles and velocities of a leg in the paper's convention (extension positive).
+    pub fn joints(&self, leg: usize) -> ([f64; 3], [f64; 3]) {
+        let mut q = [0.0; 3];
+        let mut qd = [0.0; 3];
+        let mut parent = self.trunk;
+        for j in 0..3 {
+            let child = self.legs[leg].links[j];
+            let rel = wrap(self.angle(child) - self.angle(parent));
+            q[j] = EXT_OFFSET[j] + EXT_SIGN[j] * rel;
+            qd[j] = EXT_SIGN[j] * (self.angvel(child) - self.angvel(parent));
+            parent = child;
+        }
+        (q, qd)
+    }
+
+    pub fn neutral(&self) -> [f64; 3] {
+        self.neutral
+    }
+
+    /// Passive joint torques (extension positive): viscous damping plus soft limits.
+    pub fn passive_torques(&self, q: &[f64; 3], qd: &[f64; 3]) -> [f64; 3] {
+        let p = &self.passive;
+        [0, 1, 2].map(|j| {
+            let (lo, hi) = p.limits[j];
+            let mut tau = -p.damping * qd[j];
+            if q[j] < lo {
+                tau += p.k_limit * (lo - q[j]) - p.c_limit * qd[j];
+            } else if q[j] > hi {
+                tau -= p.k_limit * (q[j] - hi) + p.c_limit * qd[j];
+            }
+            tau
+        })
+    }
+
+    /// Clear last step's user forces; apply wheel damping on the support.
+    pub fn begin_step(&mut self) {
+        for (_, b) in self.world.bodies.iter_mut() {
+            b.reset_forces(false);
+            b.reset_torques(false);
+        }
+        let v = self.world.bodies[self.support].linvel().x;
+        self.world.bodies[self.support].add_force(Vector::new(-self.wheel_damping * v, 0.0), false);
+    }
+
+    /// Apply joint torques (extension positive) to a leg: equal and opposite on the two links.
+    pub fn apply_joint_torques(&mut self, leg: usize, tau: &[f64; 3]) {
+        let mut parent = self.trunk;
+        for (j, &t) in tau.iter().enumerate() {
+            let child = self.legs[leg].links[j];
+            let ccw = EXT_SIGN[j] * t;
+            self.world.bodies[child].add_torque(ccw, false);
+            self.world.bodies[parent].add_torque(-ccw, false);
+            parent = child;
+        }
+    }
+
+    pub fn step(&mut self) {
+        self.world.step();
+    }
+
+    /// Is the toe touching the ground?
+    pub fn contact(&self, leg: usize) -> bool {
+        self.world
+            .narrow_phase
+            .contact_pair(self.legs[leg].toe, self.ground_collider)
+            .and_then(|p| p.find_deepest_contact())
+            .is_some_and(|(_, c)| c.dist <= self.touch_distance)
+    }
+
+    /// Ground reaction force on a toe over the last step (N).
+    pub fn ground_force(&self, leg: usize) -> [f64; 2] {
+        let dt = self.world.integration_parameters.dt;
+        self.world
+            .narrow_phase
+            .contact_pair(self.legs[leg].toe, self.ground_collider)
+            .map_or([0.0; 2], |p| {
+                let i = p.total_impulse();
+                // The impulse acts on collider1; flip so the force is the one on the toe.
+                let s = if p.collider1 == self.legs[leg].toe {
+                    -1.0
+                } else {
+                    1.0
+                };
+                [s * i.x / dt, s * i.y / dt]
+            })
+    }
+
+    fn pose_of(&self, h: RigidBodyHandle) -> Pose2 {
+        let b = &self.world.bodies[h];
+        let t = b.translation();
+        Pose2 {
+            x: t.x,
+            y: t.y,
+            angle: b.rotation().angle(),
+        }
+    }
+
+    pub fn support_pose(&self) -> Pose2 {
+        self.pose_of(self.support)
+    }
+
+    pub fn support_speed(&self) -> f64 {
+        self.world.bodies[self.support].linvel().x
+    }
+
+    /// Spine+pelvis pose: origin at the front hinge; angle 0 = level, positive = nose up.
+    pub fn trunk_pose(&self) -> Pose2 {
+        self.pose_of(self.trunk)
+    }
+
+    /// Hip point (world).
+    pub fn hip(&self) -> [f64; 2] {
+        let p = self.trunk_pose();
+        let h = Vector::new(p.x, p.y) + rot(self.hip_local, p.angle);
+        [h.x, h.y]
+    }
+
+    /// Proximal joint poses of a leg's links, plus the toe point.
+    pub fn leg_points(&self, leg: usize) -> [[f64; 2]; 4] {
+        let mut pts = [[0.0; 2]; 4];
+        for j in 0..3 {
+            let p = self.pose_of(self.legs[leg].links[j]);
+            pts[j] = [p.x, p.y];
+        }
+        let f = self.pose_of(self.legs[leg].links[2]);
+        let toe = Vector::new(f.x, f.y) + rot(Vector::new(self.lengths[2], 0.0), f.angle);
+        pts[3] = [toe.x, toe.y];
+        pts
+    }
+
+    pub fn link_pose(&self, leg: usize, link: usize) -> Pose2 {
+        self.pose_of(self.legs[leg].links[link])
+    }
+
+    /// A named body for perturbations: `support`, `spine`, `pelvis`, `<leg>/<link>`.
+    /// Returns the handle and the world point where the push acts.
+    pub fn push_point(&self, name: &str) -> Option<(RigidBodyHandle, Vector)> {
+        let trunk_point = |local: Vector| {
+            let p = self.trunk_pose();
+            Vector::new(p.x, p.y) + rot(local, p.angle)
+        };
+        match name {
+            "support" => Some((self.support, self.world.bodies[self.support].translation())),
+            "spine" => Some((self.trunk, trunk_point(self.spine_centre_local))),
+            "pelvis" => Some((self.trunk, trunk_point(self.hip_local))),
+            _ => {
+                let (leg, link) = name.split_once('/')?;
+                let l = LEGS.iter().position(|n| *n == leg)?;
+                let k = LINKS.iter().position(|n| *n == link)?;
+                let h = self.legs[l].links[k];
+                Some((h, self.world.bodies[h].center_of_mass()))
+            }
+        }
+    }
+
+    pub fn add_force(&mut self, name: &str, f: [f64; 2]) -> bool {
+        let Some((h, at)) = self.push_point(name) else {
+            return false;
+        };
+        self.world.bodies[h].add_force_at_point(Vector::new(f[0], f[1]), at, false);
+        true
+    }
+
+    pub fn apply_impulse(&mut self, name: &str, j: [f64; 2]) -> bool {
+        let Some((h, at)) = self.push_point(name) else {
+            return false;
+        };
+        self.world.bodies[h].apply_impulse_at_point(Vector::new(j[0], j[1]), at, true);
+        true
+    }
+
+    /// True if rapier quarantined a body (NaN or infinite state).
+    pub fn diverged(&self) -> bool {
+        !self.world.quarantine().is_empty()
+    }
+}

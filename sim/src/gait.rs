@@ -1,0 +1,222 @@
+//! Gait metrics from touch-down and lift-off events, computed online.
+//!
+//! A step of one leg runs from a touch-down to the next: stance = lift-off - touch-down,
+//! swing = next touch-down - lift-off. AEP and PEP are the toe's horizontal position
+//! relative to the hip at touch-down and lift-off (m, positive rostral).
+
+use serde::Serialize;
+
+/// One completed step of one leg.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Step {
+    /// Touch-down that opened the step (s).
+    pub t_start: f64,
+    pub stance_s: f64,
+    pub swing_s: f64,
+    pub period_s: f64,
+    pub duty: f64,
+    pub aep_m: f64,
+    pub pep_m: f64,
+    /// AEP - PEP (m).
+    pub support_length_m: f64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+struct LegTrack {
+    /// Last touch-down (t, AEP).
+    td: Option<(f64, f64)>,
+    /// Lift-off after that touch-down (t, PEP).
+    lo: Option<(f64, f64)>,
+    steps: Vec<Step>,
+    touchdowns: Vec<f64>,
+}
+
+/// Means over a set of steps of one leg.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct LegSummary {
+    pub steps: usize,
+    pub stance_s: f64,
+    pub swing_s: f64,
+    pub period_s: f64,
+    pub duty: f64,
+    pub aep_m: f64,
+    pub pep_m: f64,
+    pub support_length_m: f64,
+}
+
+/// The gait log of a run: both legs' steps and the support's position over time.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Gait {
+    legs: [LegTrack; 2],
+    /// (t, support x), sampled by the simulation.
+    track: Vec<(f64, f64)>,
+}
+
+impl Gait {
+    pub fn touch_down(&mut self, leg: usize, t: f64, toe_rel_x: f64) {
+        let l = &mut self.legs[leg];
+        if let (Some((t0, aep)), Some((t1, pep))) = (l.td, l.lo) {
+            let period = t - t0;
+            l.steps.push(Step {
+                t_start: t0,
+                stance_s: t1 - t0,
+                swing_s: t - t1,
+                period_s: period,
+                duty: (t1 - t0) / period,
+                aep_m: aep,
+                pep_m: pep,
+                support_length_m: aep - pep,
+            });
+        }
+        l.td = Some((t, toe_rel_x));
+        l.lo = None;
+        l.touchdowns.push(t);
+    }
+
+    pub fn lift_off(&mut self, leg: usize, t: f64, toe_rel_x: f64) {
+        let l = &mut self.legs[leg];
+        if l.td.is_some() {
+            l.lo = Some((t, toe_rel_x));
+        }
+    }
+
+    pub fn sample_support(&mut self, t: f64, x: f64) {
+        self.track.push((t, x));
+    }
+
+    pub fn steps(&self, leg: usize) -> &[Step] {
+        &self.legs[leg].steps
+    }
+
+    /// Support x at time t (linear interpolation of the samples).
+    fn support_x(&self, t: f64) -> Option<f64> {
+        let i = self.track.partition_point(|&(ti, _)| ti < t);
+        match (
+            i.checked_sub(1).and_then(|j| self.track.get(j)),
+            self.track.get(i),
+        ) {
+            (Some(&(t0, x0)), Some(&(t1, x1))) if t1 > t0 => {
+                Some(x0 + (x1 - x0) * (t - t0) / (t1 - t0))
+            }
+            (_, Some(&(_, x))) | (Some(&(_, x)), None) => Some(x),
+            _ => None,
+        }
+    }
+
+    /// Mean forward speed of the support over [t0, t1] (m/s).
+    pub fn speed(&self, t0: f64, t1: f64) -> f64 {
+        match (self.support_x(t0), self.support_x(t1)) {
+            (Some(a), Some(b)) if t1 > t0 => (b - a) / (t1 - t0),
+            _ => 0.0,
+        }
+    }
+
+    /// Means over the steps of a leg that start and end within [t0, t1].
+    pub fn summary(&self, leg: usize, t0: f64, t1: f64) -> LegSummary {
+        let steps: Vec<&Step> = self.legs[leg]
+            .steps
+            .iter()
+            .filter(|s| s.t_start >= t0 && s.t_start + s.period_s <= t1)
+            .collect();
+        let n = steps.len();
+        if n == 0 {
+            return LegSummary::default();
+        }
+        let mean = |f: fn(&Step) -> f64| steps.iter().map(|s| f(s)).sum::<f64>() / n as f64;
+        LegSummary {
+            steps: n,
+            stance_s: mean(|s| s.stance_s),
+            swing_s: mean(|s| s.swing_s),
+            period_s: mean(|s| s.period_s),
+            duty: mean(|s| s.duty),
+            aep_m: mean(|s| s.aep_m),
+            pep_m: mean(|s| s.pep_m),
+            support_length_m: mean(|s| s.support_length_m),
+        }
+    }
+
+    /// Left-right phase lag in [0, 1): where in the left leg's cycle the right leg touches
+    /// down, as a circular mean over the cycles within [t0, t1]. None without data.
+    pub fn phase_lag(&self, t0: f64, t1: f64) -> Option<f64> {
+        let left = &self.legs[0].touchdowns;
+        let (mut c, mut s, mut n) = (0.0, 0.0, 0);
+        for &tr in &self.legs[1].touchdowns {
+            if tr < t0 || tr > t1 {
+                continue;
+            }
+            let i = left.partition_point(|&t| t <= tr);
+            if i == 0 || i >= left.len() {
+                continue;
+            }
+            let (a, b) = (left[i - 1], left[i]);
+            let phi = std::f64::consts::TAU * (tr - a) / (b - a);
+            c += phi.cos();
+            s += phi.sin();
+            n += 1;
+        }
+        (n > 0).then(|| s.atan2(c).rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steps_from_events() {
+        let mut g = Gait::default();
+        // left: TD 0.0 (AEP 0.05), LO 0.6 (PEP -0.07), TD 1.0 ...
+        for k in 0..4 {
+            let t = k as f64;
+            g.touch_down(0, t, 0.05);
+            g.lift_off(0, t + 0.6, -0.07);
+            g.touch_down(1, t + 0.5, 0.04);
+            g.lift_off(1, t + 1.1, -0.06);
+        }
+        let s = g.steps(0);
+        assert_eq!(s.len(), 3);
+        assert!((s[0].stance_s - 0.6).abs() < 1e-12);
+        assert!((s[0].swing_s - 0.4).abs() < 1e-12);
+        assert!((s[0].duty - 0.6).abs() < 1e-12);
+        assert!((s[0].support_length_m - 0.12).abs() < 1e-12);
+        let sum = g.summary(0, 0.0, 10.0);
+        assert_eq!(sum.steps, 3);
+        assert!((sum.period_s - 1.0).abs() < 1e-12);
+        // only steps fully inside the window count
+        assert_eq!(g.summary(0, 0.5, 10.0).steps, 2);
+        let lag = g.phase_lag(0.0, 10.0).unwrap();
+        assert!((lag - 0.5).abs() < 1e-12, "{lag}");
+    }
+
+    #[test]
+    fn lift_off_without_touch_down_is_ignored() {
+        let mut g = Gait::default();
+        g.lift_off(0, 0.1, 0.0);
+        g.touch_down(0, 0.5, 0.05);
+        g.touch_down(0, 1.0, 0.05);
+        assert!(g.steps(0).is_empty(), "no lift-off in between: no step");
+    }
+
+    #[test]
+    fn phase_lag_wraps_circularly() {
+        let mut g = Gait::default();
+        for k in 0..5 {
+            let t = k as f64;
+            g.touch_down(0, t, 0.0);
+            // alternately just before and just after the left touch-down
+            g.touch_down(1, t + if k % 2 == 0 { 0.02 } else { 0.98 }, 0.0);
+        }
+        let lag = g.phase_lag(0.0, 10.0).unwrap();
+        assert!(!(0.01..=0.99).contains(&lag), "{lag}");
+    }
+
+    #[test]
+    fn speed_from_samples() {
+        let mut g = Gait::default();
+        for k in 0..=100 {
+            let t = k as f64 * 0.01;
+            g.sample_support(t, 0.5 * t);
+        }
+        assert!((g.speed(0.2, 0.805) - 0.5).abs() < 1e-9);
+    }
+}

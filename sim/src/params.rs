@@ -1,0 +1,638 @@
+//! The parameter set: every number of the controller and of the body, each with its source.
+//!
+//! A set is JSON. A *full* set spells out every value; an *overlay* names a `base` set and
+//! replaces values at dotted paths (`"body.muscles.IP.fmax"`), so a tuned set lists exactly
+//! what it changes and why. Unknown or missing fields are errors that name the field path.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Where a value comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// Stated by Maufroy et al. (2008) or Ekeberg & Pearson (2005) as restated in the spec.
+    Paper,
+    /// The paper is silent or damaged; our choice (marked GAP in the spec).
+    Gap,
+    /// A physiologically grounded stand-in for a value we could not read (musculoskeletal.md).
+    Fallback,
+    /// Changed from the spec so that the model walks.
+    Tuned,
+}
+
+/// One number with its provenance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct P {
+    pub value: f64,
+    pub source: Source,
+    #[serde(rename = "ref", default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<String>,
+}
+
+impl P {
+    pub fn new(value: f64, source: Source) -> Self {
+        Self {
+            value,
+            source,
+            reference: None,
+        }
+    }
+}
+
+/// A whole parameter set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParamSet {
+    pub name: String,
+    pub description: String,
+    pub controller: ControllerParams,
+    pub body: BodyParams,
+    pub sim: SimParams,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerParams {
+    pub npg: NpgParams,
+    pub moss: MossParams,
+    pub pfcm: PfcmParams,
+    /// Upper clip of motor-neuron output (None: unclipped, as in the paper).
+    pub mn_clip: Option<P>,
+}
+
+/// Interneuron parameters (Eq. 4 / Eq. 5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NeuronP {
+    pub tau_ms: P,
+    pub gamma: P,
+    pub theta: P,
+}
+
+/// Sensory neuron parameters (Eq. 6) on a named sensor signal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensoryP {
+    /// `x_<muscle>`, `f_<muscle>` or `contact`.
+    pub signal: String,
+    pub s_off: P,
+    pub kp: P,
+    pub kv: P,
+    pub tau_ms: P,
+}
+
+/// Synapses keyed `"FROM -> TO"`; names are resolved in the scope of the owning module.
+pub type Synapses = BTreeMap<String, P>;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NpgParams {
+    /// Table 3, interneurons, keyed `E/H`, `F/T1`, ...
+    pub interneurons: BTreeMap<String, NeuronP>,
+    /// Table 3, sensory neurons, keyed `E/PF`, `F/NF`, ...
+    pub sensory: BTreeMap<String, SensoryP>,
+    /// Table 4 plus TI -> IP and the first-step stimulus.
+    pub synapses: Synapses,
+    pub first_step_ms: P,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImP {
+    pub theta: P,
+    pub gamma: P,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MossParams {
+    pub im: ImP,
+    pub sn_tau_ms: P,
+    /// The touch sensor as a sensory neuron (triggers TD end and ST start).
+    pub contact_sn: SensoryP,
+    /// IG -> IM and IG -> SN of the same synergy.
+    pub gate_weight: P,
+    pub synergies: BTreeMap<String, SynergyP>,
+    /// Table 5, keyed by pathway number.
+    pub pathways: BTreeMap<u32, PathwayP>,
+}
+
+/// One synergy: [A] initiation/termination (IS, IE, IG) and [B] feed-forward weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SynergyP {
+    /// NPG module that allows it: `E` or `F`.
+    pub module: String,
+    #[serde(rename = "IS")]
+    pub is: NeuronP,
+    #[serde(rename = "IE")]
+    pub ie: NeuronP,
+    #[serde(rename = "IG")]
+    pub ig: NeuronP,
+    /// [A] wiring; local names IS, IE, IG, IP (the module's), TI, contact.
+    pub synapses: Synapses,
+    /// Table 6 (top): TI -> IM weight per muscle.
+    pub feedforward: BTreeMap<String, P>,
+}
+
+/// One [C] feedback pathway (Table 5) with its TI gain (Table 6, bottom).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathwayP {
+    pub synergy: String,
+    pub signal: String,
+    pub s_off: P,
+    pub kp: P,
+    pub kv: P,
+    pub muscle: String,
+    pub ti_gain: Option<P>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PfcmParams {
+    /// Table 7: IN1..IN3, linear interneurons.
+    pub neurons: BTreeMap<String, NeuronP>,
+    pub psi_weight: P,
+    /// Table 8: `IN2 -> LO/IM/PB`, `IN1 -> SW/pathway1`, ...
+    pub synapses: Synapses,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentP {
+    pub length: P,
+    pub side: P,
+    pub mass: P,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Segments {
+    pub thigh: SegmentP,
+    pub shank: SegmentP,
+    pub foot: SegmentP,
+}
+
+/// One value per joint, in the order hip, knee, ankle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerJoint<T> {
+    pub hip: T,
+    pub knee: T,
+    pub ankle: T,
+}
+
+impl<T> PerJoint<T> {
+    pub fn as_array(&self) -> [&T; 3] {
+        [&self.hip, &self.knee, &self.ankle]
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitP {
+    /// Flexion limit relative to neutral (deg, negative).
+    pub flex: P,
+    /// Extension limit relative to neutral (deg, positive).
+    pub extend: P,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointsP {
+    pub damping: P,
+    pub limit_stiffness: P,
+    pub limit_damping: P,
+    pub limits_deg: PerJoint<LimitP>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrunkP {
+    pub pelvis_mass: P,
+    pub spine_mass: P,
+    pub spine_length: P,
+    pub support_mass: P,
+    pub hinge_height: P,
+    pub wheel_damping: P,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroundP {
+    pub friction: P,
+}
+
+/// Brown, Scott & Loeb (1996) curve constants, shared by all muscles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MuscleModelP {
+    pub beta: P,
+    pub omega: P,
+    pub rho: P,
+    pub vmax: P,
+    pub cv0: P,
+    pub cv1: P,
+    pub av0: P,
+    pub av1: P,
+    pub av2: P,
+    pub bv: P,
+    pub c1: P,
+    pub k1: P,
+    pub lr1: P,
+    pub xmax: P,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Action {
+    Extend,
+    Flex,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmP {
+    pub r: P,
+    pub acts: Action,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MuscleP {
+    pub fmax: P,
+    pub length: P,
+    pub x0: P,
+    /// Lever arm per spanned joint (`hip`, `knee`, `ankle`).
+    pub arms: BTreeMap<String, ArmP>,
+}
+
+/// The seven muscles, in the canonical order of [`crate::MUSCLES`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Muscles {
+    #[serde(rename = "IP")]
+    pub ip: MuscleP,
+    #[serde(rename = "AB")]
+    pub ab: MuscleP,
+    #[serde(rename = "PB")]
+    pub pb: MuscleP,
+    #[serde(rename = "VL")]
+    pub vl: MuscleP,
+    #[serde(rename = "Gas")]
+    pub gas: MuscleP,
+    #[serde(rename = "TA")]
+    pub ta: MuscleP,
+    #[serde(rename = "Sol")]
+    pub sol: MuscleP,
+}
+
+impl Muscles {
+    pub fn as_array(&self) -> [&MuscleP; 7] {
+        [
+            &self.ip, &self.ab, &self.pb, &self.vl, &self.gas, &self.ta, &self.sol,
+        ]
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BodyParams {
+    pub segments: Segments,
+    pub neutral_deg: PerJoint<P>,
+    pub joints: JointsP,
+    pub trunk: TrunkP,
+    pub ground: GroundP,
+    pub toe_radius: P,
+    /// The touch sensor reports contact within this distance of the ground (m).
+    pub touch_distance: P,
+    pub muscle_model: MuscleModelP,
+    pub muscles: Muscles,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FallP {
+    pub hip_height_min: P,
+    pub pitch_max_deg: P,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimParams {
+    pub dt_ms: P,
+    pub solver_iterations: P,
+    pub fall: FallP,
+}
+
+/// A parameter error, naming the field path (and the file, where the caller knows it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamError {
+    pub path: String,
+    pub message: String,
+}
+
+impl std::fmt::Display for ParamError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.path.is_empty() {
+            write!(f, "{}", self.message)
+        } else {
+            write!(f, "at `{}`: {}", self.path, self.message)
+        }
+    }
+}
+
+impl std::error::Error for ParamError {}
+
+fn err(path: impl Into<String>, message: impl Into<String>) -> ParamError {
+    ParamError {
+        path: path.into(),
+        message: message.into(),
+    }
+}
+
+/// The named sets embedded in the library. `tuned` is the default of every command.
+pub const EMBEDDED: &[(&str, &str)] = &[
+    ("spec", include_str!("../params/spec.json")),
+    ("tuned", include_str!("../params/tuned.json")),
+    ("oscillator", include_str!("../params/oscillator.json")),
+];
+
+/// The default set's name.
+pub const DEFAULT_SET: &str = "tuned";
+
+impl ParamSet {
+    /// An embedded set by name.
+    pub fn named(name: &str) -> Result<Self, ParamError> {
+        let text = EMBEDDED
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| *t)
+            .ok_or_else(|| {
+                let names: Vec<_> = EMBEDDED.iter().map(|(n, _)| *n).collect();
+                err(
+                    "",
+                    format!("no parameter set named `{name}` (embedded: {names:?})"),
+                )
+            })?;
+        Self::from_json(text)
+    }
+
+    /// Parse a full set or an overlay (`{"name", "description", "base", "overrides"}`).
+    /// An overlay's base is an embedded set name.
+    pub fn from_json(text: &str) -> Result<Self, ParamError> {
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| err("", format!("invalid JSON: {e}")))?;
+        let value = resolve_overlay(value, 0)?;
+        let set: ParamSet = serde_path_to_error::deserialize(value).map_err(|e| {
+            let path = e.path().to_string();
+            err(
+                if path == "." { String::new() } else { path },
+                e.into_inner().to_string(),
+            )
+        })?;
+        set.validate()?;
+        Ok(set)
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a ParamSet always serialises")
+    }
+
+    /// Checks that serde cannot express: finite numbers, positive time constants, known
+    /// names. The network builder checks names of neurons and synapses.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let value = serde_json::to_value(self).expect("serialises");
+        check_finite(&value, String::new())?;
+        let positive = |p: &P, path: &str| {
+            if p.value > 0.0 {
+                Ok(())
+            } else {
+                Err(err(path, format!("must be > 0, got {}", p.value)))
+            }
+        };
+        positive(&self.sim.dt_ms, "sim.dt_ms.value")?;
+        positive(&self.sim.solver_iterations, "sim.solver_iterations.value")?;
+        for (name, s) in [
+            ("thigh", &self.body.segments.thigh),
+            ("shank", &self.body.segments.shank),
+            ("foot", &self.body.segments.foot),
+        ] {
+            positive(&s.length, &format!("body.segments.{name}.length.value"))?;
+            positive(&s.side, &format!("body.segments.{name}.side.value"))?;
+            positive(&s.mass, &format!("body.segments.{name}.mass.value"))?;
+        }
+        for (name, m) in crate::MUSCLES.iter().zip(self.body.muscles.as_array()) {
+            positive(&m.fmax, &format!("body.muscles.{name}.fmax.value"))?;
+            positive(&m.length, &format!("body.muscles.{name}.length.value"))?;
+            for joint in m.arms.keys() {
+                if !crate::JOINTS.contains(&joint.as_str()) {
+                    return Err(err(
+                        format!("body.muscles.{name}.arms.{joint}"),
+                        "unknown joint (expected hip, knee or ankle)",
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every leaf value with its dotted path, for reports and diffs.
+    pub fn leaves(&self) -> Vec<(String, P)> {
+        let mut out = Vec::new();
+        collect_leaves(
+            &serde_json::to_value(self).expect("serialises"),
+            String::new(),
+            &mut out,
+        );
+        out
+    }
+}
+
+fn check_finite(v: &serde_json::Value, path: String) -> Result<(), ParamError> {
+    match v {
+        serde_json::Value::Null if path.ends_with(".value") => {
+            Err(err(path, "must be a finite number"))
+        }
+        serde_json::Value::Object(map) => {
+            for (k, child) in map {
+                check_finite(child, join(&path, k))?;
+            }
+            Ok(())
+        }
+        _ => Ok(()),
+    }
+}
+
+fn collect_leaves(v: &serde_json::Value, path: String, out: &mut Vec<(String, P)>) {
+    if let Ok(p) = serde_json::from_value::<P>(v.clone()) {
+        out.push((path, p));
+        return;
+    }
+    if let serde_json::Value::Object(map) = v {
+        for (k, child) in map {
+            collect_leaves(child, join(&path, k), out);
+        }
+    }
+}
+
+fn join(path: &str, key: &str) -> String {
+    if path.is_empty() {
+        key.to_string()
+    } else {
+        format!("{path}.{key}")
+    }
+}
+
+/// Overlay keys: `base` names an embedded set; `overrides` maps dotted paths to new values.
+fn resolve_overlay(
+    value: serde_json::Value,
+    depth: usize,
+) -> Result<serde_json::Value, ParamError> {
+    let serde_json::Value::Object(mut map) = value else {
+        return Err(err("", "a parameter set must be a JSON object"));
+    };
+    let Some(base) = map.remove("base") else {
+        return Ok(serde_json::Value::Object(map));
+    };
+    if depth > 4 {
+        return Err(err("base", "overlay chain too deep"));
+    }
+    let base_name = base
+        .as_str()
+        .ok_or_else(|| err("base", "must be the name of an embedded set"))?;
+    let text = EMBEDDED
+        .iter()
+        .find(|(n, _)| *n == base_name)
+        .map(|(_, t)| *t)
+        .ok_or_else(|| err("base", format!("no embedded set named `{base_name}`")))?;
+    let base_value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| err("base", format!("invalid JSON: {e}")))?;
+    let mut out = resolve_overlay(base_value, depth + 1)?;
+    let overrides = match map.remove("overrides") {
+        None => serde_json::Map::new(),
+        Some(serde_json::Value::Object(o)) => o,
+        Some(_) => return Err(err("overrides", "must be an object of path -> value")),
+    };
+    for key in map.keys() {
+        if !["name", "description"].contains(&key.as_str()) {
+            return Err(err(
+                key.clone(),
+                "unknown field in an overlay (expected name, description, base, overrides)",
+            ));
+        }
+    }
+    for (path, new) in overrides {
+        let slot = lookup_mut(&mut out, &path).ok_or_else(|| {
+            err(
+                format!("overrides.{path}"),
+                "no such parameter in the base set",
+            )
+        })?;
+        *slot = new;
+    }
+    let obj = out.as_object_mut().expect("base is an object");
+    for key in ["name", "description"] {
+        let v = map
+            .remove(key)
+            .ok_or_else(|| err(key, format!("missing field `{key}`")))?;
+        obj.insert(key.to_string(), v);
+    }
+    Ok(out)
+}
+
+/// Walk a dotted path; keys may themselves contain `/` and ` -> ` but not `.`.
+fn lookup_mut<'a>(v: &'a mut serde_json::Value, path: &str) -> Option<&'a mut serde_json::Value> {
+    let mut cur = v;
+    for key in path.split('.') {
+        cur = cur.as_object_mut()?.get_mut(key)?;
+    }
+    Some(cur)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_sets_load() {
+        for (name, _) in EMBEDDED {
+            let set = ParamSet::named(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(&set.name, name);
+        }
+    }
+
+    #[test]
+    fn spec_set_holds_paper_values() {
+        let s = ParamSet::named("spec").unwrap();
+        let h = &s.controller.npg.interneurons["E/T1"];
+        assert_eq!(h.tau_ms.value, 100.0);
+        assert_eq!(h.tau_ms.source, Source::Paper);
+        assert_eq!(s.controller.npg.synapses["F/PF -> F/T1"].value, 2.0);
+        assert_eq!(s.controller.moss.pathways[&9].kp.value, 2.0);
+        assert!(s.controller.moss.pathways[&10].ti_gain.is_none());
+        assert_eq!(s.body.muscles.pb.x0.source, Source::Paper);
+        assert_eq!(s.body.muscles.ip.fmax.source, Source::Fallback);
+    }
+
+    #[test]
+    fn unknown_field_is_named() {
+        let mut v: serde_json::Value = serde_json::from_str(EMBEDDED[0].1).unwrap();
+        v["body"]["trunk"]["pelvis_mas"] = serde_json::json!({"value": 1.0, "source": "paper"});
+        let e = ParamSet::from_json(&v.to_string()).unwrap_err();
+        assert_eq!(e.path, "body.trunk.pelvis_mas");
+        assert!(e.message.contains("pelvis_mas"), "{e}");
+    }
+
+    #[test]
+    fn missing_field_is_named() {
+        let mut v: serde_json::Value = serde_json::from_str(EMBEDDED[0].1).unwrap();
+        v["body"]["muscles"]["VL"]
+            .as_object_mut()
+            .unwrap()
+            .remove("fmax");
+        let e = ParamSet::from_json(&v.to_string()).unwrap_err();
+        assert_eq!(e.path, "body.muscles.VL");
+        assert!(e.message.contains("missing field `fmax`"), "{e}");
+    }
+
+    #[test]
+    fn overlay_with_unknown_path_is_named() {
+        let text = r#"{"name":"x","description":"d","base":"spec",
+            "overrides":{"body.muscles.XX.fmax":{"value":1,"source":"tuned"}}}"#;
+        let e = ParamSet::from_json(text).unwrap_err();
+        assert_eq!(e.path, "overrides.body.muscles.XX.fmax");
+    }
+
+    #[test]
+    fn overlay_replaces_one_value() {
+        let text = r#"{"name":"x","description":"d","base":"spec",
+            "overrides":{"body.muscles.IP.fmax":{"value":99,"source":"tuned","ref":"test"}}}"#;
+        let s = ParamSet::from_json(text).unwrap();
+        assert_eq!(s.body.muscles.ip.fmax.value, 99.0);
+        assert_eq!(s.body.muscles.ip.fmax.source, Source::Tuned);
+        assert_eq!(s.name, "x");
+        let spec = ParamSet::named("spec").unwrap();
+        let changed: Vec<_> = s
+            .leaves()
+            .into_iter()
+            .zip(spec.leaves())
+            .filter(|(a, b)| a != b)
+            .map(|(a, _)| a.0)
+            .collect();
+        assert_eq!(changed, vec!["body.muscles.IP.fmax".to_string()]);
+    }
+
+    #[test]
+    fn non_positive_dt_is_an_error() {
+        let text = r#"{"name":"x","description":"d","base":"spec",
+            "overrides":{"sim.dt_ms":{"value":0,"source":"tuned"}}}"#;
+        assert_eq!(
+            ParamSet::from_json(text).unwrap_err().path,
+            "sim.dt_ms.value"
+        );
+    }
+}

@@ -1,0 +1,537 @@
+//! The simulation: two independent leg controllers on the rig, one fixed time step.
+//!
+//! Order within a step (so activations act one step after the sensors are read):
+//! 1. apply queued inputs; read sensors s(t) (muscle x, v, f with a(t); contacts);
+//! 2. apply muscle, passive and external torques/forces; step the physics to t + dt;
+//! 3. step both controllers with s(t), giving a(t + dt); detect events and falls.
+
+use crate::body::{Body, Pose2, LEGS, LINKS};
+use crate::controller::{LegController, Phase};
+use crate::gait::Gait;
+use crate::muscle::{MuscleSet, MuscleState};
+use crate::network::Sensors;
+use crate::params::{ParamError, ParamSet};
+use serde::Serialize;
+
+/// Bounds on inputs; anything outside is rejected with an [`InputError`].
+pub mod limits {
+    /// Largest impulse magnitude accepted (N s).
+    pub const MAX_IMPULSE: f64 = 2.0;
+    /// Largest force magnitude accepted (N).
+    pub const MAX_FORCE: f64 = 50.0;
+    /// Longest force duration accepted (s).
+    pub const MAX_FORCE_DURATION: f64 = 10.0;
+}
+
+/// Why an input was refused; `field` names the offending input.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct InputError {
+    pub field: &'static str,
+    pub message: String,
+}
+
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
+impl std::error::Error for InputError {}
+
+fn bad(field: &'static str, message: impl Into<String>) -> InputError {
+    InputError {
+        field,
+        message: message.into(),
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Leg {
+    Left,
+    Right,
+}
+
+impl Leg {
+    pub fn index(self) -> usize {
+        self as usize
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "left" => Some(Leg::Left),
+            "right" => Some(Leg::Right),
+            _ => None,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        LEGS[self.index()]
+    }
+}
+
+/// Why the run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FallReason {
+    /// The hip sank below the limit.
+    HipTooLow,
+    /// The spine pitched past the limit.
+    Pitch,
+    /// The physics produced a non-finite state.
+    Diverged,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "state", rename_all = "snake_case")]
+pub enum Status {
+    Running,
+    Fallen { t: f64, reason: FallReason },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Event {
+    TouchDown { leg: Leg, t: f64, toe_rel_x: f64 },
+    LiftOff { leg: Leg, t: f64, toe_rel_x: f64 },
+    Phase { leg: Leg, t: f64, phase: Phase },
+    Fall { t: f64, reason: FallReason },
+}
+
+/// One leg's observable state.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LegObs {
+    /// Hip, knee, ankle (rad, the paper's angles: extension positive).
+    pub joints: [f64; 3],
+    pub muscles: [MuscleState; 7],
+    pub phase: Phase,
+    /// LO, SW, TD, ST.
+    pub synergies: [bool; 4],
+    pub contact: bool,
+    /// Hip, knee, ankle, toe points (m, world).
+    pub points: [[f64; 2]; 4],
+    /// Toe x relative to hip (m, positive rostral).
+    pub toe_rel_x: f64,
+    pub ground_force: [f64; 2],
+}
+
+/// A snapshot of everything observable.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Observation {
+    pub t: f64,
+    pub step: u64,
+    pub psi: f64,
+    pub status: Status,
+    pub support: Pose2,
+    pub support_speed: f64,
+    pub trunk: Pose2,
+    pub hip: [f64; 2],
+    pub legs: [LegObs; 2],
+    /// Body poses by name (`support`, `trunk`, `left/thigh`, ...).
+    pub bodies: Vec<(String, Pose2)>,
+    /// Every neuron's output, in the order of [`Simulation::neuron_names`].
+    pub neurons: Vec<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct Force {
+    body: String,
+    f: [f64; 2],
+    until: f64,
+}
+
+#[derive(Debug, Clone)]
+struct PsiRamp {
+    t0: f64,
+    from: f64,
+    t1: f64,
+    to: f64,
+}
+
+pub struct Simulation {
+    params: ParamSet,
+    dt: f64,
+    body: Body,
+    muscles: MuscleSet,
+    lcs: [LegController; 2],
+    acts: [[f64; 7]; 2],
+    last: [[MuscleState; 7]; 2],
+    t: f64,
+    step: u64,
+    psi: f64,
+    ramp: Option<PsiRamp>,
+    stim_until: [f64; 2],
+    stim_ms: f64,
+    forces: Vec<Force>,
+    impulses: Vec<(String, [f64; 2])>,
+    contact: [bool; 2],
+    phase: [Phase; 2],
+    status: Status,
+    events: Vec<Event>,
+    gait: Gait,
+    hip_min: f64,
+    pitch_max: f64,
+    neuron_names: Vec<String>,
+}
+
+/// How often the support position is sampled for speed (steps of 10 ms).
+const TRACK_EVERY_S: f64 = 0.01;
+
+impl Simulation {
+    /// A new run from a parameter set, at its own time step.
+    pub fn new(params: ParamSet) -> Result<Self, ParamError> {
+        let dt = params.sim.dt_ms.value * 1e-3;
+        Self::with_dt(params, dt)
+    }
+
+    /// A new run with an explicit time step (s).
+    pub fn with_dt(params: ParamSet, dt: f64) -> Result<Self, ParamError> {
+        if !(dt > 0.0 && dt <= 0.005) {
+            return Err(ParamError {
+                path: "dt".into(),
+                message: format!("time step must be in (0, 5 ms], got {dt} s"),
+            });
+        }
+        params.validate()?;
+        let mut lc = LegController::new(&params.controller, dt)?;
+        lc.start_in(Phase::E);
+        let body = Body::new(
+            &params.body,
+            dt,
+            params.sim.solver_iterations.value as usize,
+        );
+        let muscles = MuscleSet::from_params(&params.body);
+        let neuron_names = LEGS
+            .iter()
+            .flat_map(|leg| lc.neuron_names().iter().map(move |n| format!("{leg}/{n}")))
+            .collect();
+        let mut sim = Self {
+            dt,
+            body,
+            muscles,
+            lcs: [lc.clone(), lc],
+            acts: [[0.0; 7]; 2],
+            last: [[MuscleState::default(); 7]; 2],
+            t: 0.0,
+            step: 0,
+            psi: 0.0,
+            ramp: None,
+            stim_until: [f64::NEG_INFINITY; 2],
+            stim_ms: params.controller.npg.first_step_ms.value,
+            forces: Vec::new(),
+            impulses: Vec::new(),
+            contact: [false; 2],
+            phase: [Phase::E; 2],
+            status: Status::Running,
+            events: Vec::new(),
+            gait: Gait::default(),
+            hip_min: params.sim.fall.hip_height_min.value,
+            pitch_max: params.sim.fall.pitch_max_deg.value.to_radians(),
+            neuron_names,
+            params,
+        };
+        sim.contact = [0, 1].map(|l| sim.body.contact(l));
+        sim.gait.sample_support(0.0, sim.body.support_pose().x);
+        Ok(sim)
+    }
+
+    pub fn params(&self) -> &ParamSet {
+        &self.params
+    }
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+    pub fn psi(&self) -> f64 {
+        self.psi
+    }
+    pub fn status(&self) -> Status {
+        self.status
+    }
+    pub fn fallen(&self) -> bool {
+        matches!(self.status, Status::Fallen { .. })
+    }
+    pub fn gait(&self) -> &Gait {
+        &self.gait
+    }
+    pub fn controller(&self, leg: Leg) -> &LegController {
+        &self.lcs[leg.index()]
+    }
+    /// Stable names of all neurons of both legs (`left/npg/E/H`, ...).
+    pub fn neuron_names(&self) -> &[String] {
+        &self.neuron_names
+    }
+
+    /// Set the descending drive Psi in [0, 1] (applies from the next step).
+    pub fn set_psi(&mut self, psi: f64) -> Result<(), InputError> {
+        check_psi(psi)?;
+        self.ramp = None;
+        self.psi = psi;
+        Ok(())
+    }
+
+    /// Ramp Psi linearly to `psi` over `ramp_s` seconds.
+    pub fn ramp_psi(&mut self, psi: f64, ramp_s: f64) -> Result<(), InputError> {
+        check_psi(psi)?;
+        if !(ramp_s.is_finite() && ramp_s >= 0.0) {
+            return Err(bad("ramp_s", "must be a finite number >= 0"));
+        }
+        if ramp_s == 0.0 {
+            return self.set_psi(psi);
+        }
+        self.ramp = Some(PsiRamp {
+            t0: self.t,
+            from: self.psi,
+            t1: self.t + ramp_s,
+            to: psi,
+        });
+        Ok(())
+    }
+
+    /// Evoke the first step of a leg: a short stimulus exciting H of F and inhibiting Q of E.
+    pub fn first_step(&mut self, leg: Leg) {
+        self.stim_until[leg.index()] = self.t + self.stim_ms * 1e-3;
+    }
+
+    /// An impulse (N s) on a named body, applied at the next step boundary.
+    pub fn impulse(&mut self, body: &str, j: [f64; 2]) -> Result<(), InputError> {
+        self.check_body(body)?;
+        check_vec("impulse", j, limits::MAX_IMPULSE)?;
+        self.impulses.push((body.to_string(), j));
+        Ok(())
+    }
+
+    /// A constant force (N) on a named body for `duration_s`.
+    pub fn force(&mut self, body: &str, f: [f64; 2], duration_s: f64) -> Result<(), InputError> {
+        self.check_body(body)?;
+        check_vec("force", f, limits::MAX_FORCE)?;
+        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= limits::MAX_FORCE_DURATION)
+        {
+            return Err(bad(
+                "duration_s",
+                format!("must be in (0, {}] s", limits::MAX_FORCE_DURATION),
+            ));
+        }
+        self.forces.push(Force {
+            body: body.to_string(),
+            f,
+            until: self.t + duration_s,
+        });
+        Ok(())
+    }
+
+    fn check_body(&self, body: &str) -> Result<(), InputError> {
+        self.body.push_point(body).map(|_| ()).ok_or_else(|| {
+            bad(
+                "body",
+                format!("unknown body `{body}` (known: {})", body_names().join(", ")),
+            )
+        })
+    }
+
+    fn sensors(&self, leg: usize, q: &[f64; 3], qd: &[f64; 3]) -> ([MuscleState; 7], Sensors) {
+        let ms = self.muscles.states(q, qd, &self.acts[leg]);
+        let sensors = Sensors {
+            x: ms.map(|m| m.x),
+            v: ms.map(|m| m.v),
+            f: ms.map(|m| m.f),
+            contact: self.contact[leg],
+        };
+        (ms, sensors)
+    }
+
+    /// Advance one time step. Returns the events of this step. After a fall this does
+    /// nothing: the run has ended and the state stays as it was at the fall.
+    pub fn step(&mut self) -> &[Event] {
+        self.events.clear();
+        if self.fallen() {
+            return &self.events;
+        }
+        if let Some(r) = &self.ramp {
+            let s = ((self.t - r.t0) / (r.t1 - r.t0)).clamp(0.0, 1.0);
+            self.psi = r.from + (r.to - r.from) * s;
+            if s >= 1.0 {
+                self.ramp = None;
+            }
+        }
+        self.body.begin_step();
+        for (name, j) in std::mem::take(&mut self.impulses) {
+            self.body.apply_impulse(&name, j);
+        }
+        self.forces.retain(|f| f.until > self.t);
+        for f in &self.forces {
+            self.body.add_force(&f.body, f.f);
+        }
+        let mut sensors = [Sensors::default(); 2];
+        for leg in 0..2 {
+            let (q, qd) = self.body.joints(leg);
+            let (ms, s) = self.sensors(leg, &q, &qd);
+            let muscle = self.muscles.torques(&ms);
+            let passive = self.body.passive_torques(&q, &qd);
+            let tau = [0, 1, 2].map(|j| muscle[j] + passive[j]);
+            self.body.apply_joint_torques(leg, &tau);
+            self.last[leg] = ms;
+            sensors[leg] = s;
+        }
+        self.body.step();
+        self.t = (self.step + 1) as f64 * self.dt;
+        self.step += 1;
+        for leg in 0..2 {
+            let stim = if self.t <= self.stim_until[leg] + 1e-12 {
+                1.0
+            } else {
+                0.0
+            };
+            self.lcs[leg].step(&sensors[leg], self.psi, stim);
+            self.acts[leg] = self.lcs[leg].activations();
+        }
+        self.detect_events();
+        self.check_fall();
+        &self.events
+    }
+
+    fn toe_rel_x(&self, leg: usize) -> f64 {
+        self.body.leg_points(leg)[3][0] - self.body.hip()[0]
+    }
+
+    fn detect_events(&mut self) {
+        let t = self.t;
+        for (l, leg) in [Leg::Left, Leg::Right].into_iter().enumerate() {
+            let c = self.body.contact(l);
+            if c != self.contact[l] {
+                let toe_rel_x = self.toe_rel_x(l);
+                self.contact[l] = c;
+                if c {
+                    self.gait.touch_down(l, t, toe_rel_x);
+                    self.events.push(Event::TouchDown { leg, t, toe_rel_x });
+                } else {
+                    self.gait.lift_off(l, t, toe_rel_x);
+                    self.events.push(Event::LiftOff { leg, t, toe_rel_x });
+                }
+            }
+            let phase = self.lcs[l].phase();
+            if phase != self.phase[l] {
+                self.phase[l] = phase;
+                self.events.push(Event::Phase { leg, t, phase });
+            }
+        }
+        let samples = (TRACK_EVERY_S / self.dt).round().max(1.0) as u64;
+        if self.step.is_multiple_of(samples) {
+            self.gait.sample_support(t, self.body.support_pose().x);
+        }
+    }
+
+    fn check_fall(&mut self) {
+        let trunk = self.body.trunk_pose();
+        let hip = self.body.hip();
+        let finite = trunk.angle.is_finite()
+            && hip.iter().all(|v| v.is_finite())
+            && (0..2).all(|l| self.body.joints(l).0.iter().all(|q| q.is_finite()))
+            && self.acts.iter().flatten().all(|a| a.is_finite());
+        let reason = if !finite || self.body.diverged() {
+            Some(FallReason::Diverged)
+        } else if hip[1] < self.hip_min {
+            Some(FallReason::HipTooLow)
+        } else if trunk.angle.abs() > self.pitch_max {
+            Some(FallReason::Pitch)
+        } else {
+            None
+        };
+        if let Some(reason) = reason {
+            self.status = Status::Fallen { t: self.t, reason };
+            self.events.push(Event::Fall { t: self.t, reason });
+        }
+    }
+
+    /// Run until `t_end` (s) or a fall; returns whether it is still running.
+    pub fn run_until(&mut self, t_end: f64) -> bool {
+        while self.t < t_end - 0.5 * self.dt && !self.fallen() {
+            self.step();
+        }
+        !self.fallen()
+    }
+
+    /// The observable state now.
+    pub fn observe(&self) -> Observation {
+        let legs = [0, 1].map(|l| {
+            let (q, _) = self.body.joints(l);
+            let lc = &self.lcs[l];
+            LegObs {
+                joints: q,
+                muscles: self.last[l],
+                phase: lc.phase(),
+                synergies: lc.synergy_active(),
+                contact: self.contact[l],
+                points: self.body.leg_points(l),
+                toe_rel_x: self.toe_rel_x(l),
+                ground_force: self.body.ground_force(l),
+            }
+        });
+        let mut bodies = vec![
+            ("support".to_string(), self.body.support_pose()),
+            ("trunk".to_string(), self.body.trunk_pose()),
+        ];
+        for (l, leg) in LEGS.iter().enumerate() {
+            for (k, link) in LINKS.iter().enumerate() {
+                bodies.push((format!("{leg}/{link}"), self.body.link_pose(l, k)));
+            }
+        }
+        Observation {
+            t: self.t,
+            step: self.step,
+            psi: self.psi,
+            status: self.status,
+            support: self.body.support_pose(),
+            support_speed: self.body.support_speed(),
+            trunk: self.body.trunk_pose(),
+            hip: self.body.hip(),
+            legs,
+            bodies,
+            neurons: self
+                .lcs
+                .iter()
+                .flat_map(|lc| lc.outputs().iter().copied())
+                .collect(),
+        }
+    }
+}
+
+/// Bodies that accept perturbations.
+pub fn body_names() -> Vec<String> {
+    let mut v = vec![
+        "support".to_string(),
+        "spine".to_string(),
+        "pelvis".to_string(),
+    ];
+    for leg in LEGS {
+        for link in LINKS {
+            v.push(format!("{leg}/{link}"));
+        }
+    }
+    v
+}
+
+fn check_psi(psi: f64) -> Result<(), InputError> {
+    if psi.is_finite() && (0.0..=1.0).contains(&psi) {
+        Ok(())
+    } else {
+        Err(bad("psi", format!("must be a number in [0, 1], got {psi}")))
+    }
+}
+
+fn check_vec(field: &'static str, v: [f64; 2], max: f64) -> Result<(), InputError> {
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(bad(field, "components must be finite numbers"));
+    }
+    let norm = v[0].hypot(v[1]);
+    if norm > max {
+        return Err(bad(
+            field,
+            format!("magnitude {norm:.3} exceeds the limit {max}"),
+        ));
+    }
+    Ok(())
+}

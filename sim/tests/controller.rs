@@ -1,0 +1,188 @@
+//! The leg controller alone, under synthetic sensory input (no body).
+use felis_sim::network::Sensors;
+use felis_sim::{muscle_index, LegController, ParamSet, Phase};
+
+const DT: f64 = 0.0005;
+
+fn lc() -> LegController {
+    let p = ParamSet::named("spec").unwrap();
+    let mut lc = LegController::new(&p.controller, DT).unwrap();
+    lc.start_in(Phase::E);
+    lc
+}
+
+fn sensors(x_ip: f64, x_ab: f64, f_sol: f64, contact: bool) -> Sensors {
+    let mut s = Sensors {
+        x: [0.85; 7],
+        contact,
+        ..Default::default()
+    };
+    s.x[muscle_index("IP").unwrap()] = x_ip;
+    s.x[muscle_index("AB").unwrap()] = x_ab;
+    s.f[muscle_index("Sol").unwrap()] = f_sol;
+    s
+}
+
+/// Step for `secs`; return the time of the first phase change (s), if any.
+fn run(lc: &mut LegController, s: &Sensors, secs: f64) -> Option<f64> {
+    let start = lc.phase();
+    let mut switched = None;
+    for k in 0..(secs / DT).round() as usize {
+        lc.step(s, 0.2, 0.0);
+        if switched.is_none() && lc.phase() != start {
+            switched = Some((k + 1) as f64 * DT);
+        }
+    }
+    switched
+}
+
+#[test]
+fn npg_holds_stance_while_loaded_even_with_hip_extended() {
+    let mut lc = lc();
+    assert_eq!(run(&mut lc, &sensors(0.95, 0.7, 20.0, true), 1.0), None);
+    assert_eq!(lc.phase(), Phase::E);
+}
+
+#[test]
+fn npg_holds_stance_while_unloaded_if_hip_not_extended() {
+    let mut lc = lc();
+    // x_IP below PF_E's offset 0.8: T1 of E cannot reach threshold (H -> T1 alone is 1.0).
+    assert_eq!(run(&mut lc, &sensors(0.78, 0.7, 0.0, false), 1.0), None);
+}
+
+#[test]
+fn npg_switches_to_swing_when_unloaded_and_hip_extended_then_back_when_ab_stretched() {
+    let mut lc = lc();
+    run(&mut lc, &sensors(0.95, 0.7, 20.0, true), 0.3);
+    let t = run(&mut lc, &sensors(0.95, 0.7, 0.0, false), 1.0).expect("E -> F");
+    assert!(t < 0.3, "E -> F after {t} s");
+    assert_eq!(lc.phase(), Phase::F);
+    // AB not yet stretched to 0.9: NF of F holds the flexor phase.
+    assert_eq!(run(&mut lc, &sensors(0.8, 0.85, 0.0, false), 1.0), None);
+    assert_eq!(lc.phase(), Phase::F);
+    let t = run(&mut lc, &sensors(0.8, 0.95, 0.0, false), 0.5).expect("F -> E");
+    assert!(t < 0.1, "F -> E after {t} s");
+    assert_eq!(lc.phase(), Phase::E);
+}
+
+#[test]
+fn oscillator_configuration_alternates_without_feedback() {
+    let p = ParamSet::named("oscillator").unwrap();
+    let mut lc = LegController::new(&p.controller, DT).unwrap();
+    lc.start_in(Phase::E);
+    let s = sensors(0.8, 0.8, 0.0, false);
+    let mut changes = 0;
+    let mut last = lc.phase();
+    for _ in 0..(2.0 / DT) as usize {
+        lc.step(&s, 0.2, 0.0);
+        if lc.phase() != last {
+            changes += 1;
+            last = lc.phase();
+        }
+    }
+    assert!(changes >= 6, "only {changes} phase changes in 2 s");
+}
+
+/// Synergy on/off times relative to the start of the phase that allows it.
+#[derive(Debug, Default)]
+struct Timing {
+    on: [Option<f64>; 4],
+    off: [Option<f64>; 4],
+}
+
+fn timing(lc: &mut LegController, s: impl Fn(f64) -> Sensors, secs: f64) -> Timing {
+    let mut t = Timing::default();
+    let mut prev = lc.synergy_active();
+    for k in 0..(secs / DT).round() as usize {
+        let time = k as f64 * DT;
+        lc.step(&s(time), 0.2, 0.0);
+        let now = lc.synergy_active();
+        for i in 0..4 {
+            if now[i] && !prev[i] && t.on[i].is_none() {
+                t.on[i] = Some(time + DT);
+            }
+            if !now[i] && prev[i] && t.off[i].is_none() {
+                t.off[i] = Some(time + DT);
+            }
+        }
+        prev = now;
+    }
+    t
+}
+
+fn within(actual: Option<f64>, expected: f64, what: &str) {
+    let a = actual.unwrap_or_else(|| panic!("{what}: never happened"));
+    assert!(
+        (a - expected).abs() <= 0.005,
+        "{what}: {:.1} ms, expected {:.1} ms +- 5",
+        a * 1e3,
+        expected * 1e3
+    );
+}
+
+#[test]
+fn moss_flexor_timing_lo_50ms_sw_from_20ms() {
+    let mut lc = lc();
+    run(&mut lc, &sensors(0.95, 0.7, 20.0, true), 0.3);
+    // Unload: find the phase change, then time the flexor synergies from it.
+    let unloaded = sensors(0.95, 0.7, 0.0, false);
+    while lc.phase() == Phase::E {
+        lc.step(&unloaded, 0.2, 0.0);
+    }
+    let t = timing(&mut lc, |_| sensors(0.8, 0.8, 0.0, false), 0.3);
+    eprintln!("{t:?}");
+    within(t.on[0], 0.0, "LO on");
+    within(t.off[0], 0.050, "LO off");
+    within(t.on[1], 0.020, "SW on");
+    assert_eq!(t.off[1], None, "SW lasts while F lasts");
+    assert_eq!((t.on[2], t.on[3]), (None, None), "no extensor synergy in F");
+}
+
+#[test]
+fn moss_extensor_timing_td_until_contact_st_from_contact() {
+    let mut lc = lc();
+    run(&mut lc, &sensors(0.95, 0.7, 20.0, true), 0.3);
+    let unloaded = sensors(0.95, 0.7, 0.0, false);
+    while lc.phase() == Phase::E {
+        lc.step(&unloaded, 0.2, 0.0);
+    }
+    run(&mut lc, &sensors(0.8, 0.8, 0.0, false), 0.2);
+    let stretched = sensors(0.8, 0.95, 0.0, false);
+    while lc.phase() == Phase::F {
+        lc.step(&stretched, 0.2, 0.0);
+    }
+    // Touch-down 60 ms into the extensor phase.
+    let t = timing(&mut lc, |t| sensors(0.8, 0.95, 10.0, t >= 0.060), 0.3);
+    eprintln!("{t:?}");
+    within(t.on[2], 0.0, "TD on");
+    within(t.off[2], 0.060, "TD off at contact");
+    within(t.on[3], 0.060, "ST on at contact");
+    assert_eq!(t.off[3], None, "ST lasts while E lasts");
+}
+
+#[test]
+fn neuron_names_are_stable() {
+    let lc = lc();
+    for name in [
+        "npg/E/H",
+        "npg/F/T1",
+        "npg/E/NF",
+        "moss/ST/pathway9",
+        "moss/ST/pathway9/VG",
+        "moss/LO/IM/PB",
+        "moss/SW/IS",
+        "pfcm/IN3",
+        "mn/VL",
+        "TI",
+    ] {
+        assert!(lc.output_of(name).is_some(), "{name}");
+    }
+    // 2 x 7 NPG neurons
+    assert_eq!(
+        lc.neuron_names()
+            .iter()
+            .filter(|n| n.starts_with("npg/"))
+            .count(),
+        14
+    );
+}
