@@ -33,6 +33,13 @@ enum Cmd {
         #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
         params: String,
     },
+    /// Markdown table of the values in which set B differs from set A.
+    Diff {
+        #[arg(default_value = "spec")]
+        a: String,
+        #[arg(default_value = felis_sim::params::DEFAULT_SET)]
+        b: String,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -185,6 +192,29 @@ fn print_table(runs: &[Timed]) {
     }
 }
 
+fn diff_table(a: &ParamSet, b: &ParamSet) -> String {
+    let old: std::collections::BTreeMap<_, _> = a.leaves().into_iter().collect();
+    let mut out = format!(
+        "| parameter | {} | {} | source | note |\n|---|---|---|---|---|\n",
+        a.name, b.name
+    );
+    for (path, p) in b.leaves() {
+        let was = old.get(&path);
+        if was.is_some_and(|q| q.value == p.value) {
+            continue;
+        }
+        let was = was.map_or("none".to_string(), |q| format!("{}", q.value));
+        let source = serde_json::to_value(p.source).expect("serialises");
+        let note = p.reference.clone().unwrap_or_default();
+        out += &format!(
+            "| `{path}` | {was} | {} | {} | {note} |\n",
+            p.value,
+            source.as_str().unwrap_or("")
+        );
+    }
+    out
+}
+
 fn parse_range(s: &str) -> Result<Vec<f64>> {
     let parts: Vec<f64> = s
         .split(':')
@@ -288,6 +318,7 @@ fn main() -> Result<()> {
             );
         }
         Cmd::Params { params } => println!("{}", load_params(&params)?.to_json()),
+        Cmd::Diff { a, b } => print!("{}", diff_table(&load_params(&a)?, &load_params(&b)?)),
     }
     Ok(())
 }

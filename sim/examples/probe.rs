@@ -28,7 +28,7 @@ fn main() {
             }
         }
         if sim.time() >= next_print {
-            next_print += 0.05;
+            next_print += std::env::var("EVERY").map_or(0.05, |s| s.parse().unwrap());
             let o = sim.observe();
             let l = &o.legs;
             println!(

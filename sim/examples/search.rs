@@ -7,7 +7,8 @@ use rayon::prelude::*;
 use serde_json::Value;
 
 const PSIS: [f64; 3] = [0.05, 0.25, 0.45];
-const T: f64 = 8.0;
+const T: f64 = 10.0;
+const T0: f64 = 3.0;
 
 fn free_paths(set: &ParamSet) -> Vec<(String, f64)> {
     let mut v = Vec::new();
@@ -49,7 +50,7 @@ fn apply(base: &Value, paths: &[(String, f64)], z: &[f64]) -> (ParamSet, Vec<(St
     (serde_json::from_value(v).unwrap(), changes)
 }
 
-type Runs = Vec<(f64, f64, usize, f64)>;
+type Runs = Vec<Run>;
 type Scored = (f64, Vec<f64>, Score, Runs);
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -59,36 +60,88 @@ struct Score {
     steps: f64,
     lag: f64,
     speed: f64,
+    air: f64,
+    robust: f64,
 }
 
-fn evaluate(set: &ParamSet) -> (Score, Vec<(f64, f64, usize, f64)>) {
+/// Figures of one run: (speed, min steps, lag, air fraction, swing, aep, period, t_end).
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    psi: f64,
+    v: f64,
+    n: usize,
+    lag: Option<f64>,
+    air: f64,
+    swing: f64,
+    aep: f64,
+    period: f64,
+    t_end: f64,
+}
+
+fn run(set: &ParamSet, psi: f64, dt: f64, first: Leg) -> Run {
+    let mut sim = Simulation::with_dt(set.clone(), dt).unwrap();
+    sim.set_psi(psi).unwrap();
+    sim.run_until(0.1);
+    sim.first_step(first);
+    let (mut f_steps, mut air_steps) = (0usize, 0usize);
+    while sim.time() < T && !sim.fallen() {
+        sim.step();
+        if sim.time() > T0 {
+            for leg in [Leg::Left, Leg::Right] {
+                if sim.controller(leg).phase() == felis_sim::Phase::F {
+                    f_steps += 1;
+                    air_steps += usize::from(!sim.contact(leg));
+                }
+            }
+        }
+    }
+    let t_end = sim.time();
+    let g = sim.gait();
+    let (l, r) = (g.summary(0, T0, t_end), g.summary(1, T0, t_end));
+    Run {
+        psi,
+        v: g.speed(T0, t_end),
+        n: l.steps.min(r.steps),
+        lag: g.phase_lag(T0, t_end),
+        air: if f_steps > 0 {
+            air_steps as f64 / f_steps as f64
+        } else {
+            0.0
+        },
+        swing: l.swing_s.min(r.swing_s),
+        aep: l.aep_m.min(r.aep_m),
+        period: 0.5 * (l.period_s + r.period_s),
+        t_end,
+    }
+}
+
+fn evaluate(set: &ParamSet) -> (Score, Vec<Run>) {
     let mut s = Score::default();
     let mut runs = Vec::new();
     for &psi in &PSIS {
-        let mut sim = Simulation::new(set.clone()).unwrap();
-        sim.set_psi(psi).unwrap();
-        sim.run_until(0.1);
-        sim.first_step(Leg::Left);
-        sim.run_until(T);
-        let t_end = sim.time();
-        if sim.fallen() {
-            s.fall += 100.0 * (1.0 - t_end / T);
+        let r = run(set, psi, 0.0005, Leg::Left);
+        s.fall += 100.0 * (1.0 - r.t_end / T);
+        // At least one step per second of the window, each a real swing with the toe
+        // set down ahead of the hip (cat AEP about +3 to +6 cm).
+        s.steps += 5.0 * ((T - T0) - r.n as f64).max(0.0);
+        if r.n > 0 {
+            s.steps += 20.0 * (0.12 - r.swing).max(0.0) / 0.12 + 100.0 * (0.02 - r.aep).max(0.0);
         }
-        let g = sim.gait();
-        let n = g
-            .summary(0, 2.0, t_end)
-            .steps
-            .min(g.summary(1, 2.0, t_end).steps);
-        s.steps += 5.0 * (8.0 - n as f64).max(0.0);
-        s.lag += g
-            .phase_lag(2.0, t_end)
-            .map_or(5.0, |l| 10.0 * (l - 0.5).abs());
-        let v = g.speed(2.0, t_end);
+        s.lag += r.lag.map_or(5.0, |l| 10.0 * (l - 0.5).abs());
         let target = 0.15 + 0.65 * (psi - 0.05) / 0.4;
-        s.speed += 10.0 * (v - target).abs();
-        runs.push((psi, v, n, t_end));
+        s.speed += 10.0 * (r.v - target).abs();
+        s.air += 10.0 * (1.0 - r.air);
+        runs.push(r);
     }
-    s.total = s.fall + s.steps + s.lag + s.speed;
+    // Robustness: half the time step and the other leg first must give the same gait.
+    let a = runs[1];
+    let b = run(set, a.psi, 0.00025, Leg::Right);
+    s.fall += 100.0 * (1.0 - b.t_end / T);
+    s.robust = 20.0 * (b.v - a.v).abs() / a.v.abs().max(0.1)
+        + 20.0 * (b.period - a.period).abs() / a.period.max(0.1)
+        + 5.0 * ((T - T0) - b.n as f64).max(0.0);
+    runs.push(b);
+    s.total = s.fall + s.steps + s.lag + s.speed + s.air + s.robust;
     (s, runs)
 }
 
@@ -123,8 +176,24 @@ fn main() {
     let mut mean = vec![0.0; n];
     let mut step = 1.0;
     let (s0, r0) = evaluate(&base_set);
-    eprintln!("base: {s0:?} {r0:?}");
+    eprintln!("base: {s0:?}");
     let mut best = (s0.total, mean.clone(), r0);
+    let short = |r: &Runs| -> String {
+        r.iter()
+            .map(|x| {
+                format!(
+                    "[psi {} v {:.3} n {} lag {:.2} T {:.3} aep {:.3} t {:.1}]",
+                    x.psi,
+                    x.v,
+                    x.n,
+                    x.lag.unwrap_or(-1.0),
+                    x.period,
+                    x.aep,
+                    x.t_end
+                )
+            })
+            .collect()
+    };
     for gen in 0..gens {
         let pop: Vec<Vec<f64>> = (0..lambda)
             .map(|_| mean.iter().map(|m| m + step * gauss()).collect())
@@ -145,22 +214,47 @@ fn main() {
             mean[i] = scored[..mu].iter().map(|s| s.1[i]).sum::<f64>() / mu as f64;
         }
         step *= 0.97;
+        let (set, _) = apply(&base, &paths, &best.1);
+        std::fs::write(
+            format!("/tmp/search-best-{seed}.json"),
+            overlay(&set, seed, base_name),
+        )
+        .unwrap();
         eprintln!(
-            "gen {gen}: best {:.2} ({:?}) runs {:?} | all-time {:.2}",
-            scored[0].0, scored[0].2, scored[0].3, best.0
+            "gen {gen}: best {:.2} ({:?}) {} | all-time {:.2}",
+            scored[0].0,
+            scored[0].2,
+            short(&scored[0].3),
+            best.0
         );
     }
-    let (_, changes) = apply(&base, &paths, &best.1);
+    eprintln!("best {:.2} runs {}", best.0, short(&best.2));
+}
+
+/// The set as an overlay on `spec`: every value that differs from the spec's.
+fn overlay(set: &ParamSet, seed: u64, base_name: &str) -> String {
+    let spec = ParamSet::named("spec").unwrap();
     let mut overrides = serde_json::Map::new();
-    for (path, v) in changes {
-        overrides.insert(
-            path,
-            serde_json::json!({"value": (v * 1e4).round() / 1e4, "source": "tuned", "ref": format!("examples/search seed {seed} from {base_name}")}),
-        );
+    let spec: std::collections::BTreeMap<_, _> = spec.leaves().into_iter().collect();
+    for (path, p) in set.leaves() {
+        if spec.get(&path).is_none_or(|q| q.value != p.value) {
+            let reference = match p.reference.as_deref() {
+                Some(r) if r.starts_with("tuned") || r.starts_with("examples/search") => {
+                    format!("examples/search seed {seed} from {base_name}")
+                }
+                _ => format!(
+                    "examples/search seed {seed} from {base_name}; was {:?}",
+                    p.reference
+                ),
+            };
+            overrides.insert(
+                path,
+                serde_json::json!({"value": (p.value * 1e4).round() / 1e4,
+                "source": "tuned", "ref": reference}),
+            );
+        }
     }
-    eprintln!("best {:.2} runs {:?}", best.0, best.2);
-    println!(
-        "{}",
-        serde_json::to_string(&Value::Object(overrides)).unwrap()
-    );
+    let doc = serde_json::json!({"name": "searched", "description": "search output",
+        "base": "spec", "overrides": overrides});
+    serde_json::to_string_pretty(&doc).unwrap()
 }

@@ -32,7 +32,24 @@ pub struct Pose2 {
 #[derive(Debug, Clone, Copy)]
 struct Leg {
     links: [RigidBodyHandle; 3],
+    joints: [MultibodyJointHandle; 3],
     toe: ColliderHandle,
+}
+
+/// A joint's linear impedance, applied implicitly by the physics solver: torque
+/// `-stiffness (q - target) - damping qd` (extension convention, N m).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Impedance {
+    pub stiffness: f64,
+    pub target: f64,
+    pub damping: f64,
+}
+
+impl Impedance {
+    /// The torque this impedance gives at (q, qd).
+    pub fn torque(&self, q: f64, qd: f64) -> f64 {
+        -self.stiffness * (q - self.target) - self.damping * qd
+    }
 }
 
 /// Passive joint properties.
@@ -157,6 +174,7 @@ impl Body {
             let mut anchor1 = hip_local;
             let mut origin = hip;
             let mut links = [trunk; 3];
+            let mut joints = [MultibodyJointHandle::invalid(); 3];
             for j in 0..3 {
                 let s = segs[j];
                 let (len, side, mass) = (s.length.value, s.side.value, s.mass.value);
@@ -176,7 +194,8 @@ impl Body {
                 let mut joint: GenericJoint =
                     RevoluteJointBuilder::new().contacts_enabled(false).into();
                 joint.set_local_frame1(Pose::new(anchor1, rel[j]));
-                world
+                joint.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+                joints[j] = world
                     .multibody_joints
                     .insert(parent, body, joint, true)
                     .expect("leg joint");
@@ -198,7 +217,7 @@ impl Body {
                     )),
                 Some(links[2]),
             );
-            Leg { links, toe }
+            Leg { links, joints, toe }
         });
 
         let lim = p.joints.limits_deg.as_array();
@@ -256,19 +275,46 @@ impl Body {
         self.neutral
     }
 
-    /// Passive joint torques (extension positive): viscous damping plus soft limits.
-    pub fn passive_torques(&self, q: &[f64; 3], qd: &[f64; 3]) -> [f64; 3] {
+    /// Passive joint properties as impedances: viscous damping, plus the soft limit's
+    /// spring and damper while a joint is beyond its limit.
+    pub fn passive(&self, q: &[f64; 3]) -> [Impedance; 3] {
         let p = &self.passive;
         [0, 1, 2].map(|j| {
             let (lo, hi) = p.limits[j];
-            let mut tau = -p.damping * qd[j];
-            if q[j] < lo {
-                tau += p.k_limit * (lo - q[j]) - p.c_limit * qd[j];
+            let beyond = if q[j] < lo {
+                Some(lo)
             } else if q[j] > hi {
-                tau -= p.k_limit * (q[j] - hi) + p.c_limit * qd[j];
+                Some(hi)
+            } else {
+                None
+            };
+            match beyond {
+                Some(limit) => Impedance {
+                    stiffness: p.k_limit,
+                    target: limit,
+                    damping: p.damping + p.c_limit,
+                },
+                None => Impedance {
+                    damping: p.damping,
+                    ..Default::default()
+                },
             }
-            tau
         })
+    }
+
+    /// Hand a joint's linear impedance to the solver, which integrates it implicitly
+    /// (stable however stiff the muscles' force-velocity damping is).
+    pub fn set_impedance(&mut self, leg: usize, j: usize, imp: &Impedance) {
+        let target = EXT_SIGN[j] * (imp.target - self.neutral[j]);
+        let handle = self.legs[leg].joints[j];
+        let (mb, link) = self
+            .world
+            .multibody_joints
+            .get_mut(handle)
+            .expect("leg joints exist");
+        let joint = &mut mb.link_mut(link).expect("link").joint.data;
+        joint.set_motor(JointAxis::AngX, target, 0.0, imp.stiffness, imp.damping);
+        joint.set_motor_max_force(JointAxis::AngX, Real::MAX);
     }
 
     /// Clear last step's user forces; apply wheel damping on the support.

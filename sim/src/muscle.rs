@@ -65,6 +65,20 @@ impl Curves {
         }
     }
 
+    /// dFV/dv, for the implicit treatment of the muscles' velocity dependence.
+    pub fn fv_slope(&self, x: f64, v: f64) -> f64 {
+        if v <= 0.0 {
+            if v <= self.vmax {
+                return 0.0;
+            }
+            let k = self.cv0 + self.cv1 * x;
+            -self.vmax * (1.0 + k) / (self.vmax + k * v).powi(2)
+        } else {
+            let a = self.av0 + self.av1 * x + self.av2 * x * x;
+            -self.bv * (a + 1.0) / (self.bv + v).powi(2)
+        }
+    }
+
     /// Passive parallel element: `c1 k1 ln(1 + exp((x / xmax - Lr1) / k1))`.
     pub fn fpe(&self, x: f64) -> f64 {
         let z = (x / self.xmax - self.lr1) / self.k1;
@@ -158,6 +172,23 @@ impl MuscleSet {
         out
     }
 
+    /// Joint-space damping of the muscles, diagonal part: `-d tau_j / d qd_j` (N m s/rad).
+    /// Zero where a muscle's force is clamped at zero.
+    pub fn joint_damping(&self, states: &[MuscleState; 7]) -> [f64; 3] {
+        let mut c = [0.0; 3];
+        for (m, s) in self.muscles.iter().zip(states) {
+            if s.f <= 0.0 {
+                continue;
+            }
+            let df_dv = m.fmax * s.a * self.curves.fl(s.x) * self.curves.fv_slope(s.x, s.v);
+            for j in 0..3 {
+                // v = -sum_k arm_over_l[k] qd_k, tau_j = sum arm[j] f
+                c[j] += m.arm[j] * m.arm_over_l[j] * df_dv;
+            }
+        }
+        c
+    }
+
     /// Joint torques (extension positive, N m) from muscle forces.
     pub fn torques(&self, states: &[MuscleState; 7]) -> [f64; 3] {
         let mut tau = [0.0; 3];
@@ -201,6 +232,44 @@ mod tests {
         // lengthening at v = 0.5, x = 1: (0.35 - (-4.70 + 8.41 - 5.34) 0.5) / 0.85
         close(c.fv(1.0, 0.5), (0.35 + 1.63 * 0.5) / 0.85, 1e-12);
         assert_eq!(c.fv(1.0, -8.0), 0.0);
+    }
+
+    #[test]
+    fn fv_slope_matches_finite_differences() {
+        let c = spec_set().curves;
+        for &(x, v) in &[
+            (1.0, -1.0),
+            (0.9, -0.2),
+            (1.1, 0.3),
+            (1.0, 0.01),
+            (0.8, -3.0),
+        ] {
+            let h = 1e-6;
+            let fd = (c.fv(x, v + h) - c.fv(x, v - h)) / (2.0 * h);
+            close(c.fv_slope(x, v), fd, 1e-5);
+        }
+        // at v = 0: (1 + cv0) / -vmax = 6.88 / 7.88 from the shortening side
+        close(c.fv_slope(1.0, 0.0), 6.88 / 7.88, 1e-12);
+    }
+
+    #[test]
+    fn joint_damping_is_the_velocity_derivative_of_torque() {
+        let set = spec_set();
+        let n = set.neutral;
+        let a = [0.5; 7];
+        let qd = [0.3, -0.2, 0.1];
+        let s = set.states(&n, &qd, &a);
+        let c = set.joint_damping(&s);
+        for j in 0..3 {
+            let h = 1e-6;
+            let (mut up, mut dn) = (qd, qd);
+            up[j] += h;
+            dn[j] -= h;
+            let tu = set.torques(&set.states(&n, &up, &a))[j];
+            let td = set.torques(&set.states(&n, &dn, &a))[j];
+            close(c[j], -(tu - td) / (2.0 * h), 1e-5);
+            assert!(c[j] > 0.0);
+        }
     }
 
     #[test]

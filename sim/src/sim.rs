@@ -5,7 +5,7 @@
 //! 2. apply muscle, passive and external torques/forces; step the physics to t + dt;
 //! 3. step both controllers with s(t), giving a(t + dt); detect events and falls.
 
-use crate::body::{Body, Pose2, LEGS, LINKS};
+use crate::body::{Body, Impedance, Pose2, LEGS, LINKS};
 use crate::controller::{LegController, Phase};
 use crate::gait::Gait;
 use crate::muscle::{MuscleSet, MuscleState};
@@ -257,6 +257,10 @@ impl Simulation {
     pub fn gait(&self) -> &Gait {
         &self.gait
     }
+    /// The touch sensor of a leg, as the controller sees it.
+    pub fn contact(&self, leg: Leg) -> bool {
+        self.contact[leg.index()]
+    }
     pub fn controller(&self, leg: Leg) -> &LegController {
         &self.lcs[leg.index()]
     }
@@ -369,9 +373,22 @@ impl Simulation {
         for leg in 0..2 {
             let (q, qd) = self.body.joints(leg);
             let (ms, s) = self.sensors(leg, &q, &qd);
+            // Semi-implicit: the solver integrates each joint's linear impedance (passive
+            // damping and limits, and the muscles' force-velocity damping) implicitly; the
+            // explicit torque is the remainder, so the total at the current state is exact.
             let muscle = self.muscles.torques(&ms);
-            let passive = self.body.passive_torques(&q, &qd);
-            let tau = [0, 1, 2].map(|j| muscle[j] + passive[j]);
+            let c_muscle = self.muscles.joint_damping(&ms);
+            let passive = self.body.passive(&q);
+            let mut tau = [0.0; 3];
+            for j in 0..3 {
+                let imp = Impedance {
+                    damping: passive[j].damping + c_muscle[j],
+                    ..passive[j]
+                };
+                let total = muscle[j] + passive[j].torque(q[j], qd[j]);
+                tau[j] = total - imp.torque(q[j], qd[j]);
+                self.body.set_impedance(leg, j, &imp);
+            }
             self.body.apply_joint_torques(leg, &tau);
             self.last[leg] = ms;
             sensors[leg] = s;

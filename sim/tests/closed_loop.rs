@@ -1,0 +1,133 @@
+//! Closed-loop tests of the whole model on the rig. Short runs only; the 30 s acceptance
+//! runs over the Psi range are `#[ignore]`d (run them with `cargo test -- --ignored`).
+use felis_sim::experiment::{self, Protocol};
+use felis_sim::{Leg, Observation, ParamSet, Simulation, Status};
+
+fn tuned() -> ParamSet {
+    ParamSet::named("tuned").unwrap()
+}
+
+#[test]
+fn rig_stands_at_neutral_with_physiological_loads() {
+    // No Psi, no first step: the stance synergy holds the posture for a while.
+    let mut sim = Simulation::new(tuned()).unwrap();
+    sim.run_until(0.1);
+    let o = sim.observe();
+    assert_eq!(o.status, Status::Running);
+    let total: f64 = o.legs.iter().map(|l| l.ground_force[1]).sum();
+    // Trunk (2.2 kg, rear part carried by the legs) plus legs: about 25 N in all.
+    assert!(
+        (18.0..32.0).contains(&total),
+        "vertical ground reaction {total:.1} N"
+    );
+    for l in &o.legs {
+        assert!(l.contact);
+        assert!(
+            (8.0..16.0).contains(&l.ground_force[1]),
+            "per leg {:.1} N",
+            l.ground_force[1]
+        );
+    }
+    assert!((o.hip[1] - 0.20).abs() < 0.01, "hip height {:.3}", o.hip[1]);
+}
+
+fn trace(seconds: f64) -> Vec<Observation> {
+    let mut sim = Simulation::new(tuned()).unwrap();
+    sim.set_psi(0.3).unwrap();
+    let mut out = Vec::new();
+    while sim.time() < seconds {
+        if sim.step_count() == 200 {
+            sim.first_step(Leg::Left);
+        }
+        if sim.step_count() == 1500 {
+            sim.impulse("pelvis", [0.1, -0.05]).unwrap();
+        }
+        sim.step();
+        out.push(sim.observe());
+    }
+    out
+}
+
+#[test]
+fn same_inputs_give_bit_identical_traces() {
+    let a = trace(1.5);
+    let b = trace(1.5);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        // PartialEq on f64 fields: bit-identical up to the sign of zero; compare bits too.
+        assert_eq!(x, y, "diverged at t = {}", x.t);
+        assert_eq!(
+            serde_json::to_string(x).unwrap(),
+            serde_json::to_string(y).unwrap()
+        );
+    }
+}
+
+#[test]
+fn bad_inputs_are_refused_and_change_nothing() {
+    let mut sim = Simulation::new(tuned()).unwrap();
+    sim.set_psi(0.2).unwrap();
+    for bad in [f64::NAN, f64::INFINITY, -0.1, 1.5] {
+        assert_eq!(sim.set_psi(bad).unwrap_err().field, "psi");
+    }
+    assert_eq!(sim.psi(), 0.2);
+    assert_eq!(
+        sim.impulse("pelvis", [1e9, 0.0]).unwrap_err().field,
+        "impulse"
+    );
+    assert_eq!(
+        sim.impulse("pelvis", [f64::NAN, 0.0]).unwrap_err().field,
+        "impulse"
+    );
+    assert_eq!(sim.impulse("tail", [0.1, 0.0]).unwrap_err().field, "body");
+    assert_eq!(
+        sim.force("spine", [1.0, 0.0], -1.0).unwrap_err().field,
+        "duration_s"
+    );
+    assert_eq!(sim.ramp_psi(0.3, f64::NAN).unwrap_err().field, "ramp_s");
+    sim.run_until(0.2);
+    assert!(!sim.fallen());
+}
+
+#[test]
+fn strongest_accepted_push_never_gives_nan() {
+    use felis_sim::sim::limits::MAX_IMPULSE;
+    for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 1.0]] {
+        let mut sim = Simulation::new(tuned()).unwrap();
+        sim.set_psi(0.3).unwrap();
+        sim.run_until(0.1);
+        sim.first_step(Leg::Left);
+        sim.run_until(0.6);
+        sim.impulse("pelvis", [dir[0] * MAX_IMPULSE, dir[1] * MAX_IMPULSE])
+            .unwrap();
+        sim.run_until(2.0);
+        let o = sim.observe();
+        let finite = serde_json::to_value(&o).unwrap().to_string();
+        assert!(
+            !finite.contains("null") || sim.fallen(),
+            "non-finite state without a fall"
+        );
+        assert!(o.neurons.iter().all(|v| v.is_finite()));
+    }
+}
+
+#[test]
+fn short_walk_alternates() {
+    let p = Protocol {
+        warmup_s: 2.0,
+        ..Protocol::constant(0.25, 8.0)
+    };
+    let (_, r) = experiment::run(tuned(), None, &p, |_| {}).unwrap();
+    assert!(
+        !r.fallen,
+        "fell at {:?} ({:?})",
+        r.fall_time_s, r.fall_reason
+    );
+    let lag = r.figures.phase_lag.expect("both legs stepped");
+    assert!((0.4..=0.6).contains(&lag), "phase lag {lag}");
+    assert!(
+        r.figures.legs.left.steps >= 5 && r.figures.legs.right.steps >= 5,
+        "{r:?}"
+    );
+    assert!(r.figures.speed_m_s > 0.1, "speed {}", r.figures.speed_m_s);
+}
