@@ -36,8 +36,8 @@ struct Leg {
     toe: ColliderHandle,
 }
 
-/// A joint's linear impedance, applied implicitly by the physics solver: torque
-/// `-stiffness (q - target) - damping qd` (extension convention, N m).
+/// A joint's linear impedance: torque `-stiffness (q - target) - damping qd` (extension
+/// convention, N m). The damping part is integrated implicitly by the physics engine.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Impedance {
     pub stiffness: f64,
@@ -194,7 +194,6 @@ impl Body {
                 let mut joint: GenericJoint =
                     RevoluteJointBuilder::new().contacts_enabled(false).into();
                 joint.set_local_frame1(Pose::new(anchor1, rel[j]));
-                joint.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
                 joints[j] = world
                     .multibody_joints
                     .insert(parent, body, joint, true)
@@ -220,6 +219,13 @@ impl Body {
             Leg { links, joints, toe }
         });
 
+        // rapier gives every angular multibody DoF a default damping of 0.1 N m s/rad, several
+        // times the cat joints' own: remove it; the simulation sets each joint's damping.
+        let (mb, _) = world
+            .multibody_joints
+            .get_mut(legs[0].joints[0])
+            .expect("leg joints exist");
+        mb.damping_mut().fill(0.0);
         let lim = p.joints.limits_deg.as_array();
         let passive = Passive {
             damping: p.joints.damping.value,
@@ -302,19 +308,18 @@ impl Body {
         })
     }
 
-    /// Hand a joint's linear impedance to the solver, which integrates it implicitly
-    /// (stable however stiff the muscles' force-velocity damping is).
-    pub fn set_impedance(&mut self, leg: usize, j: usize, imp: &Impedance) {
-        let target = EXT_SIGN[j] * (imp.target - self.neutral[j]);
-        let handle = self.legs[leg].joints[j];
+    /// Set a joint's viscous damping (N m s/rad), integrated implicitly by rapier's
+    /// multibody solver (its mass matrix gets `dt * damping` on the diagonal), so it is
+    /// stable however stiff the muscles' force-velocity damping is.
+    pub fn set_damping(&mut self, leg: usize, j: usize, damping: f64) {
         let (mb, link) = self
             .world
             .multibody_joints
-            .get_mut(handle)
+            .get_mut(self.legs[leg].joints[j])
             .expect("leg joints exist");
-        let joint = &mut mb.link_mut(link).expect("link").joint.data;
-        joint.set_motor(JointAxis::AngX, target, 0.0, imp.stiffness, imp.damping);
-        joint.set_motor_max_force(JointAxis::AngX, Real::MAX);
+        // Looked up each time: rapier renumbers DoFs when it drops the fixed root's.
+        let dof = mb.link(link).expect("link").assembly_id();
+        mb.damping_mut()[dof] = damping;
     }
 
     /// Clear last step's user forces; apply wheel damping on the support.
@@ -341,6 +346,11 @@ impl Body {
 
     pub fn step(&mut self) {
         self.world.step();
+    }
+
+    /// Gravity (m/s^2, y up); for tests of the rig's mechanics.
+    pub fn set_gravity(&mut self, g: [f64; 2]) {
+        self.world.gravity = Vector::new(g[0], g[1]);
     }
 
     /// Is the toe touching the ground?

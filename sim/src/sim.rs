@@ -5,7 +5,7 @@
 //! 2. apply muscle, passive and external torques/forces; step the physics to t + dt;
 //! 3. step both controllers with s(t), giving a(t + dt); detect events and falls.
 
-use crate::body::{Body, Impedance, Pose2, LEGS, LINKS};
+use crate::body::{Body, Pose2, LEGS, LINKS};
 use crate::controller::{LegController, Phase};
 use crate::gait::Gait;
 use crate::muscle::{MuscleSet, MuscleState};
@@ -373,21 +373,17 @@ impl Simulation {
         for leg in 0..2 {
             let (q, qd) = self.body.joints(leg);
             let (ms, s) = self.sensors(leg, &q, &qd);
-            // Semi-implicit: the solver integrates each joint's linear impedance (passive
-            // damping and limits, and the muscles' force-velocity damping) implicitly; the
-            // explicit torque is the remainder, so the total at the current state is exact.
+            // Semi-implicit: the solver integrates each joint's damping (passive, and the
+            // linearised force-velocity damping of its muscles) implicitly; the explicit
+            // torque is the remainder, so the total at the current state is exact.
             let muscle = self.muscles.torques(&ms);
             let c_muscle = self.muscles.joint_damping(&ms);
             let passive = self.body.passive(&q);
             let mut tau = [0.0; 3];
             for j in 0..3 {
-                let imp = Impedance {
-                    damping: passive[j].damping + c_muscle[j],
-                    ..passive[j]
-                };
-                let total = muscle[j] + passive[j].torque(q[j], qd[j]);
-                tau[j] = total - imp.torque(q[j], qd[j]);
-                self.body.set_impedance(leg, j, &imp);
+                let damping = passive[j].damping + c_muscle[j];
+                tau[j] = muscle[j] + passive[j].torque(q[j], qd[j]) + damping * qd[j];
+                self.body.set_damping(leg, j, damping);
             }
             self.body.apply_joint_torques(leg, &tau);
             self.last[leg] = ms;
