@@ -74,6 +74,9 @@ struct Common {
     /// Which leg's first step is evoked.
     #[arg(long, value_enum, default_value = "left")]
     first_leg: LegArg,
+    /// When the first step is evoked (s).
+    #[arg(long, default_value_t = experiment::DEFAULT_FIRST_STEP_AT)]
+    first_step_at: f64,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -137,12 +140,15 @@ fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
     if !(common.warmup.is_finite() && common.warmup >= 0.0) {
         bail!("--warmup must be >= 0");
     }
+    if !(common.first_step_at.is_finite() && common.first_step_at >= 0.0) {
+        bail!("--first-step-at must be >= 0");
+    }
     Ok(Protocol {
         psi_schedule: schedule,
         duration_s: common.duration,
         warmup_s: common.warmup,
         first_leg: common.first_leg.into(),
-        first_step_at_s: experiment::DEFAULT_FIRST_STEP_AT,
+        first_step_at_s: common.first_step_at,
     })
 }
 

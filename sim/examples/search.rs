@@ -6,7 +6,7 @@ use felis_sim::{Leg, ParamSet, Simulation};
 use rayon::prelude::*;
 use serde_json::Value;
 
-const PSIS: [f64; 3] = [0.05, 0.25, 0.45];
+const PSIS: [f64; 4] = [0.05, 0.15, 0.3, 0.45];
 const T: f64 = 10.0;
 const T0: f64 = 3.0;
 
@@ -81,7 +81,7 @@ struct Run {
 fn run(set: &ParamSet, psi: f64, dt: f64, first: Leg) -> Run {
     let mut sim = Simulation::with_dt(set.clone(), dt).unwrap();
     sim.set_psi(psi).unwrap();
-    sim.run_until(0.1);
+    sim.run_until(0.05);
     sim.first_step(first);
     let (mut f_steps, mut air_steps) = (0usize, 0usize);
     while sim.time() < T && !sim.fallen() {
@@ -133,8 +133,12 @@ fn evaluate(set: &ParamSet) -> (Score, Vec<Run>) {
         s.air += 10.0 * (1.0 - r.air);
         runs.push(r);
     }
+    // Speed must rise with Psi.
+    for w in runs.windows(2) {
+        s.speed += 20.0 * (w[0].v - w[1].v + 0.02).max(0.0);
+    }
     // Robustness: half the time step and the other leg first must give the same gait.
-    let a = runs[1];
+    let a = runs[2];
     let b = run(set, a.psi, 0.00025, Leg::Right);
     s.fall += 100.0 * (1.0 - b.t_end / T);
     s.robust = 20.0 * (b.v - a.v).abs() / a.v.abs().max(0.1)
@@ -174,7 +178,7 @@ fn main() {
     let lambda = 12;
     let mu = 4;
     let mut mean = vec![0.0; n];
-    let mut step = 1.0;
+    let mut step: f64 = std::env::var("STEP").map_or(1.0, |s| s.parse().unwrap());
     let (s0, r0) = evaluate(&base_set);
     eprintln!("base: {s0:?}");
     let mut best = (s0.total, mean.clone(), r0);
@@ -210,8 +214,8 @@ fn main() {
         if scored[0].0 < best.0 {
             best = (scored[0].0, scored[0].1.clone(), scored[0].3.clone());
         }
-        for i in 0..n {
-            mean[i] = scored[..mu].iter().map(|s| s.1[i]).sum::<f64>() / mu as f64;
+        for (i, m) in mean.iter_mut().enumerate() {
+            *m = scored[..mu].iter().map(|s| s.1[i]).sum::<f64>() / mu as f64;
         }
         step *= 0.97;
         let (set, _) = apply(&base, &paths, &best.1);

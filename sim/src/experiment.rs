@@ -6,9 +6,10 @@ use crate::params::{ParamError, ParamSet};
 use crate::sim::{Leg, Simulation, Status};
 use serde::Serialize;
 
-/// When the first step is evoked by default (s). Our choice, as in the reference
-/// implementation: early, before the stance synergy has pushed both legs to their PEP.
-pub const DEFAULT_FIRST_STEP_AT: f64 = 0.1;
+/// When the first step is evoked by default (s). Our choice: early, before the stance
+/// synergy has pushed both legs towards their PEP (evoked at 0.1 s, the start fails at
+/// Psi 0.40 with the tuned set; at 0.02-0.05 s it starts at every Psi tested).
+pub const DEFAULT_FIRST_STEP_AT: f64 = 0.05;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Protocol {

@@ -17,8 +17,8 @@ fn drive(b: &mut Body, tau_hip: f64, damping: [f64; 3], steps: usize) -> ([f64; 
     for _ in 0..steps {
         b.begin_step();
         for leg in 0..2 {
-            for j in 0..3 {
-                b.set_damping(leg, j, damping[j]);
+            for (j, &c) in damping.iter().enumerate() {
+                b.set_damping(leg, j, c);
             }
         }
         b.apply_joint_torques(0, &[tau_hip, 0.0, 0.0]);

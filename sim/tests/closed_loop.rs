@@ -36,7 +36,7 @@ fn trace(seconds: f64) -> Vec<Observation> {
     sim.set_psi(0.3).unwrap();
     let mut out = Vec::new();
     while sim.time() < seconds {
-        if sim.step_count() == 200 {
+        if sim.step_count() == 100 {
             sim.first_step(Leg::Left);
         }
         if sim.step_count() == 1500 {
@@ -95,7 +95,7 @@ fn strongest_accepted_push_never_gives_nan() {
     for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 1.0]] {
         let mut sim = Simulation::new(tuned()).unwrap();
         sim.set_psi(0.3).unwrap();
-        sim.run_until(0.1);
+        sim.run_until(0.05);
         sim.first_step(Leg::Left);
         sim.run_until(0.6);
         sim.impulse("pelvis", [dir[0] * MAX_IMPULSE, dir[1] * MAX_IMPULSE])

@@ -120,44 +120,60 @@ fn within(actual: Option<f64>, expected: f64, what: &str) {
     );
 }
 
-#[test]
-fn moss_flexor_timing_lo_50ms_sw_from_20ms() {
+/// A controller that stood loaded for 0.3 s, then was unloaded with the hip extended:
+/// returned at the first step of the flexor phase.
+fn at_swing_onset() -> LegController {
     let mut lc = lc();
     run(&mut lc, &sensors(0.95, 0.7, 20.0, true), 0.3);
-    // Unload: find the phase change, then time the flexor synergies from it.
     let unloaded = sensors(0.95, 0.7, 0.0, false);
     while lc.phase() == Phase::E {
         lc.step(&unloaded, 0.2, 0.0);
     }
+    lc
+}
+
+#[test]
+fn moss_flexor_timing_lo_50ms_sw_from_20ms() {
+    let mut lc = at_swing_onset();
     let t = timing(&mut lc, |_| sensors(0.8, 0.8, 0.0, false), 0.3);
-    eprintln!("{t:?}");
     within(t.on[0], 0.0, "LO on");
     within(t.off[0], 0.050, "LO off");
     within(t.on[1], 0.020, "SW on");
     assert_eq!(t.off[1], None, "SW lasts while F lasts");
     assert_eq!((t.on[2], t.on[3]), (None, None), "no extensor synergy in F");
+    // The stance synergy of the ending extensor phase stops within 10 ms (measured 8).
+    assert!(
+        t.off[3].is_some_and(|x| x <= 0.010),
+        "ST off {:?}",
+        t.off[3]
+    );
 }
 
 #[test]
 fn moss_extensor_timing_td_until_contact_st_from_contact() {
-    let mut lc = lc();
-    run(&mut lc, &sensors(0.95, 0.7, 20.0, true), 0.3);
-    let unloaded = sensors(0.95, 0.7, 0.0, false);
-    while lc.phase() == Phase::E {
-        lc.step(&unloaded, 0.2, 0.0);
-    }
+    let mut lc = at_swing_onset();
     run(&mut lc, &sensors(0.8, 0.8, 0.0, false), 0.2);
     let stretched = sensors(0.8, 0.95, 0.0, false);
     while lc.phase() == Phase::F {
         lc.step(&stretched, 0.2, 0.0);
     }
-    // Touch-down 60 ms into the extensor phase.
-    let t = timing(&mut lc, |t| sensors(0.8, 0.95, 10.0, t >= 0.060), 0.3);
-    eprintln!("{t:?}");
+    // Touch-down 60 ms into the extensor phase; the foot bounces off at 150-170 ms.
+    let contact = |t: f64| (0.060..0.150).contains(&t) || t >= 0.170;
+    let t = timing(&mut lc, |t| sensors(0.8, 0.95, 10.0, contact(t)), 0.3);
     within(t.on[2], 0.0, "TD on");
     within(t.off[2], 0.060, "TD off at contact");
     within(t.on[3], 0.060, "ST on at contact");
-    assert_eq!(t.off[3], None, "ST lasts while E lasts");
+    assert_eq!(t.off[3], None, "ST lasts while E lasts, bounce or not");
+    assert!(
+        !lc.synergy_active()[2],
+        "TD does not restart after a bounce"
+    );
+    // The swing synergy of the ending flexor phase stops within 20 ms (measured 16).
+    assert!(
+        t.off[1].is_some_and(|x| x <= 0.020),
+        "SW off {:?}",
+        t.off[1]
+    );
 }
 
 #[test]
