@@ -181,18 +181,19 @@ fn print_table(runs: &[Timed]) {
     );
     for t in runs {
         let r = &t.report;
-        let (l, rt) = (&r.figures.legs.left, &r.figures.legs.right);
+        let (nl, nr) = (r.figures.legs.left.steps, r.figures.legs.right.steps);
+        let (l, rt) = (&r.figures.legs.left.mean, &r.figures.legs.right.mean);
         println!(
             "{:>5.2} {:>7.3} {:>6} {:>5} | {:>4} {:>7.3} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>4} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>6.1}",
             r.psi, r.figures.speed_m_s, opt(r.figures.phase_lag, 2), opt(r.fall_time_s, 1),
-            l.steps, l.stance_s, l.swing_s, l.period_s, l.duty, l.aep_m, l.pep_m,
-            rt.steps, rt.stance_s, rt.swing_s, rt.duty, rt.aep_m, rt.pep_m, t.realtime_factor
+            nl, l.stance_s, l.swing_s, l.period_s, l.duty, l.aep_m, l.pep_m,
+            nr, rt.stance_s, rt.swing_s, rt.duty, rt.aep_m, rt.pep_m, t.realtime_factor
         );
         for s in r.segments.iter().flatten() {
             println!(
                 "  segment {:>5.1}-{:<5.1} psi {:.2}: speed {:.3} m/s, lag {}, duty L {:.2} R {:.2}, period L {:.3} s",
                 s.t_start_s, s.t_end_s, s.psi, s.figures.speed_m_s, opt(s.figures.phase_lag, 2),
-                s.figures.legs.left.duty, s.figures.legs.right.duty, s.figures.legs.left.period_s
+                s.figures.legs.left.mean.duty, s.figures.legs.right.mean.duty, s.figures.legs.left.mean.period_s
             );
         }
     }

@@ -108,9 +108,9 @@ fn run(set: &ParamSet, psi: f64, dt: f64, first: Leg) -> Run {
         } else {
             0.0
         },
-        swing: l.swing_s.min(r.swing_s),
-        aep: l.aep_m.min(r.aep_m),
-        period: 0.5 * (l.period_s + r.period_s),
+        swing: l.mean.swing_s.min(r.mean.swing_s),
+        aep: l.mean.aep_m.min(r.mean.aep_m),
+        period: 0.5 * (l.mean.period_s + r.mean.period_s),
         t_end,
     }
 }

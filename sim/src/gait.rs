@@ -6,11 +6,9 @@
 
 use serde::Serialize;
 
-/// One completed step of one leg.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Step {
-    /// Touch-down that opened the step (s).
-    pub t_start: f64,
+/// The figures of one step (or their means over several).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct StepFigures {
     pub stance_s: f64,
     pub swing_s: f64,
     pub period_s: f64,
@@ -19,6 +17,15 @@ pub struct Step {
     pub pep_m: f64,
     /// AEP - PEP (m).
     pub support_length_m: f64,
+}
+
+/// One completed step of one leg.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Step {
+    /// Touch-down that opened the step (s).
+    pub t_start: f64,
+    #[serde(flatten)]
+    pub figures: StepFigures,
 }
 
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -35,13 +42,8 @@ struct LegTrack {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct LegSummary {
     pub steps: usize,
-    pub stance_s: f64,
-    pub swing_s: f64,
-    pub period_s: f64,
-    pub duty: f64,
-    pub aep_m: f64,
-    pub pep_m: f64,
-    pub support_length_m: f64,
+    #[serde(flatten)]
+    pub mean: StepFigures,
 }
 
 /// The gait log of a run: both legs' steps and the support's position over time.
@@ -59,13 +61,15 @@ impl Gait {
             let period = t - t0;
             l.steps.push(Step {
                 t_start: t0,
-                stance_s: t1 - t0,
-                swing_s: t - t1,
-                period_s: period,
-                duty: (t1 - t0) / period,
-                aep_m: aep,
-                pep_m: pep,
-                support_length_m: aep - pep,
+                figures: StepFigures {
+                    stance_s: t1 - t0,
+                    swing_s: t - t1,
+                    period_s: period,
+                    duty: (t1 - t0) / period,
+                    aep_m: aep,
+                    pep_m: pep,
+                    support_length_m: aep - pep,
+                },
             });
         }
         l.td = Some((t, toe_rel_x));
@@ -113,25 +117,28 @@ impl Gait {
 
     /// Means over the steps of a leg that start and end within [t0, t1].
     pub fn summary(&self, leg: usize, t0: f64, t1: f64) -> LegSummary {
-        let steps: Vec<&Step> = self.legs[leg]
+        let steps: Vec<&StepFigures> = self.legs[leg]
             .steps
             .iter()
-            .filter(|s| s.t_start >= t0 && s.t_start + s.period_s <= t1)
+            .filter(|s| s.t_start >= t0 && s.t_start + s.figures.period_s <= t1)
+            .map(|s| &s.figures)
             .collect();
         let n = steps.len();
         if n == 0 {
             return LegSummary::default();
         }
-        let mean = |f: fn(&Step) -> f64| steps.iter().map(|s| f(s)).sum::<f64>() / n as f64;
+        let mean = |f: fn(&StepFigures) -> f64| steps.iter().map(|s| f(s)).sum::<f64>() / n as f64;
         LegSummary {
             steps: n,
-            stance_s: mean(|s| s.stance_s),
-            swing_s: mean(|s| s.swing_s),
-            period_s: mean(|s| s.period_s),
-            duty: mean(|s| s.duty),
-            aep_m: mean(|s| s.aep_m),
-            pep_m: mean(|s| s.pep_m),
-            support_length_m: mean(|s| s.support_length_m),
+            mean: StepFigures {
+                stance_s: mean(|s| s.stance_s),
+                swing_s: mean(|s| s.swing_s),
+                period_s: mean(|s| s.period_s),
+                duty: mean(|s| s.duty),
+                aep_m: mean(|s| s.aep_m),
+                pep_m: mean(|s| s.pep_m),
+                support_length_m: mean(|s| s.support_length_m),
+            },
         }
     }
 
@@ -175,13 +182,14 @@ mod tests {
         }
         let s = g.steps(0);
         assert_eq!(s.len(), 3);
-        assert!((s[0].stance_s - 0.6).abs() < 1e-12);
-        assert!((s[0].swing_s - 0.4).abs() < 1e-12);
-        assert!((s[0].duty - 0.6).abs() < 1e-12);
-        assert!((s[0].support_length_m - 0.12).abs() < 1e-12);
+        let f = s[0].figures;
+        assert!((f.stance_s - 0.6).abs() < 1e-12);
+        assert!((f.swing_s - 0.4).abs() < 1e-12);
+        assert!((f.duty - 0.6).abs() < 1e-12);
+        assert!((f.support_length_m - 0.12).abs() < 1e-12);
         let sum = g.summary(0, 0.0, 10.0);
         assert_eq!(sum.steps, 3);
-        assert!((sum.period_s - 1.0).abs() < 1e-12);
+        assert!((sum.mean.period_s - 1.0).abs() < 1e-12);
         // only steps fully inside the window count
         assert_eq!(g.summary(0, 0.5, 10.0).steps, 2);
         let lag = g.phase_lag(0.0, 10.0).unwrap();

@@ -22,7 +22,7 @@ pub mod params;
 pub mod sim;
 
 pub use controller::{LegController, Phase, SYNERGIES};
-pub use gait::{Gait, LegSummary, Step};
+pub use gait::{Gait, LegSummary, Step, StepFigures};
 pub use params::{ParamError, ParamSet};
 pub use sim::{Event, FallReason, InputError, Leg, Observation, Simulation, Status};
 

@@ -30,7 +30,7 @@ fn walks_30s_alternating_over_the_psi_range() {
         eprintln!(
             "psi {:.2}: speed {:.3}, lag {:?}, steps {}/{}, stance {:.3}, swing {:.3}, duty {:.2}, AEP {:.3}, PEP {:.3}",
             r.psi, f.speed_m_s, f.phase_lag, f.legs.left.steps, f.legs.right.steps,
-            f.legs.left.stance_s, f.legs.left.swing_s, f.legs.left.duty, f.legs.left.aep_m, f.legs.left.pep_m
+            f.legs.left.mean.stance_s, f.legs.left.mean.swing_s, f.legs.left.mean.duty, f.legs.left.mean.aep_m, f.legs.left.mean.pep_m
         );
         assert!(
             !r.fallen,
@@ -76,8 +76,12 @@ fn halving_the_time_step_changes_the_gait_by_less_than_5_percent() {
         let (fa, fb) = (&a.figures, &b.figures);
         for (what, x, y) in [
             ("speed", fa.speed_m_s, fb.speed_m_s),
-            ("period", fa.legs.left.period_s, fb.legs.left.period_s),
-            ("duty", fa.legs.left.duty, fb.legs.left.duty),
+            (
+                "period",
+                fa.legs.left.mean.period_s,
+                fb.legs.left.mean.period_s,
+            ),
+            ("duty", fa.legs.left.mean.duty, fb.legs.left.mean.duty),
         ] {
             eprintln!("psi {psi}: {what} {x:.4} vs {y:.4}");
             assert!(
