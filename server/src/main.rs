@@ -90,6 +90,9 @@ struct RunArgs {
     /// Psi changes within the run: "0:0.1,10:0.4,20:0.1" (time s : Psi).
     #[arg(long)]
     psi_schedule: Option<String>,
+    /// With --psi-schedule: each change ramps linearly over this time (s); 0 = steps.
+    #[arg(long, default_value_t = 0.0)]
+    psi_ramp: f64,
     #[command(flatten)]
     common: Common,
 }
@@ -145,6 +148,7 @@ fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
     }
     Ok(Protocol {
         psi_schedule: schedule,
+        psi_ramp_s: 0.0,
         duration_s: common.duration,
         warmup_s: common.warmup,
         first_leg: common.first_leg.into(),
@@ -260,7 +264,13 @@ fn main() -> Result<()> {
                     vec![(0.0, psi)]
                 }
             };
-            let p = protocol(&a.common, schedule)?;
+            if !(a.psi_ramp.is_finite() && a.psi_ramp >= 0.0) {
+                bail!("--psi-ramp must be >= 0");
+            }
+            let p = Protocol {
+                psi_ramp_s: a.psi_ramp,
+                ..protocol(&a.common, schedule)?
+            };
             let t = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_| {})?;
             if a.common.json {
                 println!("{}", serde_json::to_string_pretty(&t)?);

@@ -15,6 +15,8 @@ pub const DEFAULT_FIRST_STEP_AT: f64 = 0.05;
 pub struct Protocol {
     /// (time s, Psi) breakpoints, sorted by time; Psi is constant between them.
     pub psi_schedule: Vec<(f64, f64)>,
+    /// Each change of Psi after t = 0 ramps linearly over this time (s); 0: steps.
+    pub psi_ramp_s: f64,
     pub duration_s: f64,
     pub warmup_s: f64,
     pub first_leg: Leg,
@@ -25,6 +27,7 @@ impl Protocol {
     pub fn constant(psi: f64, duration_s: f64) -> Self {
         Self {
             psi_schedule: vec![(0.0, psi)],
+            psi_ramp_s: 0.0,
             duration_s,
             warmup_s: 5.0,
             first_leg: Leg::Left,
@@ -155,7 +158,12 @@ pub fn run(
             && protocol.psi_schedule[next].0 <= sim.time() + 0.5 * dt
         {
             // Values were validated by parse_schedule; an invalid one is ignored.
-            let _ = sim.set_psi(protocol.psi_schedule[next].1);
+            let (t, psi) = protocol.psi_schedule[next];
+            let _ = if t > 0.0 && protocol.psi_ramp_s > 0.0 {
+                sim.ramp_psi(psi, protocol.psi_ramp_s)
+            } else {
+                sim.set_psi(psi)
+            };
             next += 1;
         }
         if !evoked && sim.time() + 0.5 * dt >= protocol.first_step_at_s {
@@ -175,8 +183,14 @@ pub fn run(
             .segments()
             .into_iter()
             .map(|(t0, t1, psi)| {
-                // Skip one second after each change so the gait settles.
-                let from = (t0 + if t0 == 0.0 { protocol.warmup_s } else { 1.0 }).min(t1);
+                // Skip the warm-up (first segment) or the ramp plus one second (later
+                // ones) so the gait settles, but never more than half the segment.
+                let settle = if t0 == 0.0 {
+                    protocol.warmup_s
+                } else {
+                    protocol.psi_ramp_s + 1.0
+                };
+                let from = t0 + settle.min(0.5 * (t1 - t0));
                 Segment {
                     t_start_s: t0,
                     t_end_s: t1,

@@ -92,17 +92,55 @@ fn halving_the_time_step_changes_the_gait_by_less_than_5_percent() {
     }
 }
 
-#[test]
-#[ignore]
-fn raising_and_lowering_psi_raises_and_lowers_speed() {
+fn schedule_speeds(schedule: Vec<(f64, f64)>, ramp: f64, duration: f64) -> Vec<f64> {
     let p = Protocol {
-        psi_schedule: vec![(0.0, 0.1), (10.0, 0.4), (20.0, 0.1)],
-        ..Protocol::constant(0.1, 30.0)
+        psi_schedule: schedule,
+        psi_ramp_s: ramp,
+        ..Protocol::constant(0.1, duration)
     };
     let (_, r) = experiment::run(ParamSet::named("tuned").unwrap(), None, &p, |_| {}).unwrap();
-    assert!(!r.fallen);
-    let seg = r.segments.unwrap();
-    let v: Vec<f64> = seg.iter().map(|s| s.figures.speed_m_s).collect();
+    assert!(!r.fallen, "fell at {:?}", r.fall_time_s);
+    let v: Vec<f64> = r
+        .segments
+        .unwrap()
+        .iter()
+        .map(|s| s.figures.speed_m_s)
+        .collect();
     eprintln!("segment speeds {v:?}");
-    assert!(v[1] > v[0] + 0.05 && v[1] > v[2] + 0.05, "{v:?}");
+    v
+}
+
+#[test]
+#[ignore]
+fn raising_and_lowering_psi_in_steps_raises_and_lowers_speed() {
+    // Fig. 9 style: a staircase up and down in one run.
+    let v = schedule_speeds(
+        vec![
+            (0.0, 0.1),
+            (10.0, 0.25),
+            (20.0, 0.4),
+            (30.0, 0.25),
+            (40.0, 0.1),
+        ],
+        0.0,
+        50.0,
+    );
+    assert!(
+        v[0] < v[1] && v[1] < v[2] && v[2] > v[3] && v[3] > v[4],
+        "{v:?}"
+    );
+    // and back to the same speeds: no hysteresis
+    assert!(
+        (v[0] - v[4]).abs() < 0.02 && (v[1] - v[3]).abs() < 0.02,
+        "{v:?}"
+    );
+}
+
+#[test]
+#[ignore]
+fn large_psi_changes_need_a_ramp() {
+    // 0.1 -> 0.4 -> 0.1 as steps falls ~2.6 s after the drop (a finding, see README);
+    // ramped over 2 s it walks and the speed follows Psi.
+    let v = schedule_speeds(vec![(0.0, 0.1), (10.0, 0.4), (20.0, 0.1)], 2.0, 30.0);
+    assert!(v[1] > v[0] + 0.1 && v[1] > v[2] + 0.1, "{v:?}");
 }
