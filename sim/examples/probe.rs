@@ -1,5 +1,7 @@
-//! Development probe: a short run with a trace of the trunk, contacts and phases.
-//! `cargo run -p felis-sim --release --example probe -- [set] [psi] [seconds]`
+//! Development probe: a short run with a trace of the trunk, contacts, phases, synergies,
+//! joint angles and activations, to see why a run falls.
+//! `cargo run -p felis-sim --release --example probe -- [set|file.json] [psi] [seconds]`
+//! Environment: EVERY (print interval, s), FIRST (first-step time, s), EVENTS (print events).
 use felis_sim::{Leg, ParamSet, Simulation};
 
 fn main() {
@@ -17,7 +19,7 @@ fn main() {
     let mut next_print = 0.0;
     let mut started = false;
     while sim.time() < secs && !sim.fallen() {
-        if !started && sim.time() >= std::env::var("FIRST").map_or(0.1, |s| s.parse().unwrap()) {
+        if !started && sim.time() >= std::env::var("FIRST").map_or(0.05, |s| s.parse().unwrap()) {
             sim.first_step(Leg::Left);
             started = true;
         }
@@ -32,7 +34,7 @@ fn main() {
             let o = sim.observe();
             let l = &o.legs;
             println!(
-                "t={:.3} x={:.3} v={:.2} hip_y={:.3} pitch={:5.1} | L {:?} c{} {:?} q={:.0?} a={:.2?} | R {:?} c{} {:?} q={:.0?} F={:.1?} toeY={:.4}",
+                "t={:.3} x={:.3} v={:.2} hip_y={:.3} pitch={:5.1} | L {:?} c{} {:?} q={:.0?} a={:.2?} | R {:?} c{} {:?} q={:.0?} GRF_R={:.1?} toeY_L={:.4}",
                 o.t, o.support.x, o.support_speed, o.hip[1], o.trunk.angle.to_degrees(),
                 l[0].phase, l[0].contact as u8, l[0].synergies.map(|b| b as u8), l[0].joints.map(|q| q.to_degrees()),
                 l[0].muscles.map(|m| m.a),
