@@ -131,3 +131,22 @@ fn short_walk_alternates() {
     );
     assert!(r.figures.speed_m_s > 0.1, "speed {}", r.figures.speed_m_s);
 }
+
+#[test]
+fn a_fall_is_a_reported_state_not_a_panic() {
+    // The spec's fallback body cannot carry the rig (musculoskeletal.md s6).
+    let mut sim = Simulation::new(ParamSet::named("spec").unwrap()).unwrap();
+    sim.set_psi(0.25).unwrap();
+    sim.first_step(Leg::Left);
+    assert!(!sim.run_until(3.0), "the spec set is expected to fall");
+    let Status::Fallen { t, reason } = sim.status() else {
+        panic!("not fallen")
+    };
+    assert!(t < 3.0);
+    eprintln!("spec set fell at {t} s: {reason:?}");
+    // Stepping after a fall changes nothing and reports nothing.
+    let before = sim.observe();
+    assert!(sim.step().is_empty());
+    assert_eq!(sim.observe(), before);
+    assert!(before.neurons.iter().all(|v| v.is_finite()));
+}
