@@ -1,5 +1,8 @@
-//! `felis`: the command-line front of Felis. Headless runs, sweeps and benchmarks now;
-//! the live server grows here.
+//! `felis`: the command-line front of Felis: the live server, headless runs, sweeps and
+//! benchmarks.
+
+mod api;
+mod live;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -22,6 +25,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// The live experiment server (HTTP/JSON API) with its default experiment.
+    Serve(ServeArgs),
     /// One headless run; prints gait figures.
     Run(RunArgs),
     /// One run per Psi value, in parallel on all cores.
@@ -95,6 +100,24 @@ struct RunArgs {
     psi_ramp: f64,
     #[command(flatten)]
     common: Common,
+}
+
+#[derive(Args)]
+struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    bind: String,
+    #[arg(long, default_value_t = 0.25)]
+    psi: f64,
+    /// Parameter set: an embedded name or a JSON file.
+    #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
+    params: String,
+    /// Simulated seconds per wall second, or `max`.
+    #[arg(long, default_value = "1")]
+    rate: String,
+    /// Do not evoke the first step (POST /api/first-step does it).
+    #[arg(long)]
+    no_auto_start: bool,
 }
 
 #[derive(Args)]
@@ -249,9 +272,67 @@ fn parse_range(s: &str) -> Result<Vec<f64>> {
         .collect())
 }
 
+/// When `felis serve` evokes the first step by itself (simulated s): the same early start
+/// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the
+/// stance synergy has pushed both legs back by then.)
+const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
+
+fn serve(a: ServeArgs) -> Result<()> {
+    let params = load_params(&a.params)?;
+    if !(0.0..=1.0).contains(&a.psi) {
+        bail!("--psi must be in [0, 1]");
+    }
+    let rate = api::parse_rate(&serde_json::Value::String(a.rate.clone()))
+        .map_err(|e| anyhow::anyhow!("--rate: {e}"))?;
+    let live = live::spawn(live::Options {
+        params: params.clone(),
+        psi: a.psi,
+        rate,
+        auto_start_s: (!a.no_auto_start).then_some(AUTO_START_S),
+    })
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let app = api::router(api::AppState {
+        live,
+        params: std::sync::Arc::new(std::sync::RwLock::new(params)),
+    });
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(&a.bind)
+            .await
+            .with_context(|| format!("binding {}", a.bind))?;
+        // Scripts and tests read the actual address (the port may be 0 = ephemeral).
+        println!("felis: listening on http://{}", listener.local_addr()?);
+        axum::serve(listener, app)
+            .with_graceful_shutdown(shutdown_signal())
+            .await?;
+        eprintln!("felis: shut down");
+        Ok(())
+    })
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        {
+            s.recv().await;
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! { _ = ctrl_c => {}, _ = term => {} }
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
+        Cmd::Serve(a) => serve(a)?,
         Cmd::Run(a) => {
             let schedule = match (&a.psi_schedule, a.psi) {
                 (Some(s), _) => Protocol::parse_schedule(s)

@@ -129,7 +129,8 @@ fn evaluate(set: &ParamSet) -> (Score, Vec<Run>) {
         }
         s.lag += r.lag.map_or(5.0, |l| 10.0 * (l - 0.5).abs());
         let target = 0.15 + 0.65 * (psi - 0.05) / 0.4;
-        s.speed += 10.0 * (r.v - target).abs();
+        s.speed +=
+            std::env::var("SPEED_W").map_or(10.0, |w| w.parse().unwrap()) * (r.v - target).abs();
         s.air += 10.0 * (1.0 - r.air);
         runs.push(r);
     }

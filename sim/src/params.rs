@@ -389,10 +389,8 @@ impl ParamSet {
         let value = resolve_overlay(value, 0)?;
         let set: ParamSet = serde_path_to_error::deserialize(value).map_err(|e| {
             let path = e.path().to_string();
-            err(
-                if path == "." { String::new() } else { path },
-                e.into_inner().to_string(),
-            )
+            let message = e.into_inner().to_string();
+            err(field_path(&path, &message), message)
         })?;
         set.validate()?;
         Ok(set)
@@ -449,6 +447,25 @@ impl ParamSet {
             &mut out,
         );
         out
+    }
+}
+
+/// The full path of the field a serde error is about. `path` is serde_path_to_error's
+/// (`.` at the top); serde names an unknown or missing field only in its message
+/// ("unknown field `x`, expected ...", "missing field `x`"), and the path of a missing
+/// field is its parent's.
+pub fn field_path(path: &str, message: &str) -> String {
+    let path = if path == "." { "" } else { path };
+    let named = message
+        .strip_prefix("unknown field `")
+        .or_else(|| message.strip_prefix("missing field `"))
+        .and_then(|rest| rest.split_once('`'))
+        .map(|(f, _)| f);
+    match named {
+        Some(n) if path == n || path.ends_with(&format!(".{n}")) => path.to_string(),
+        Some(n) if path.is_empty() => n.to_string(),
+        Some(n) => format!("{path}.{n}"),
+        None => path.to_string(),
     }
 }
 
@@ -595,8 +612,16 @@ mod tests {
             .unwrap()
             .remove("fmax");
         let e = ParamSet::from_json(&v.to_string()).unwrap_err();
-        assert_eq!(e.path, "body.muscles.VL");
+        assert_eq!(e.path, "body.muscles.VL.fmax");
         assert!(e.message.contains("missing field `fmax`"), "{e}");
+    }
+
+    #[test]
+    fn field_paths_from_serde_messages() {
+        assert_eq!(field_path(".", "missing field `name`"), "name");
+        assert_eq!(field_path("a.b", "missing field `c`"), "a.b.c");
+        assert_eq!(field_path("a.c", "unknown field `c`, expected `d`"), "a.c");
+        assert_eq!(field_path("a", "invalid type: string"), "a");
     }
 
     #[test]

@@ -1,0 +1,351 @@
+//! The HTTP/JSON API. Handlers stay thin: parse and validate, send a command to the
+//! simulation thread, answer. Every error is `{"error": "...", "field": "..."}` with a 4xx
+//! status (5xx only if the simulation thread is gone).
+
+use crate::live::{Command, Live, Rate, RATE_RANGE};
+use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post, put};
+use axum::{Json, Router};
+use felis_sim::sim::{limits, InputError};
+use felis_sim::{Leg, ParamSet};
+use serde::de::DeserializeOwned;
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::sync::{Arc, RwLock};
+
+/// Largest request body accepted (a full parameter set is about 70 kB).
+pub const MAX_BODY_BYTES: usize = 256 * 1024;
+
+#[derive(Clone)]
+pub struct AppState {
+    pub live: Live,
+    /// The parameter set the simulation runs with (updated on reset).
+    pub params: Arc<RwLock<ParamSet>>,
+}
+
+/// An API error: status, message, and the offending field if there is one.
+#[derive(Debug)]
+pub struct ApiError {
+    status: StatusCode,
+    error: String,
+    field: Option<String>,
+}
+
+impl ApiError {
+    fn new(status: StatusCode, error: impl Into<String>, field: Option<&str>) -> Self {
+        Self {
+            status,
+            error: error.into(),
+            field: field.map(str::to_string),
+        }
+    }
+    fn invalid(field: &str, error: impl Into<String>) -> Self {
+        Self::new(StatusCode::UNPROCESSABLE_ENTITY, error, Some(field))
+    }
+}
+
+impl From<InputError> for ApiError {
+    fn from(e: InputError) -> Self {
+        Self::invalid(e.field, e.message)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (
+            self.status,
+            Json(json!({"error": self.error, "field": self.field})),
+        )
+            .into_response()
+    }
+}
+
+/// A JSON body parsed strictly (unknown fields refused), with errors naming the field.
+pub struct Body<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Body<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, ApiError> {
+        let bytes = axum::body::Bytes::from_request(req, state)
+            .await
+            .map_err(|e| {
+                ApiError::new(
+                    e.status(),
+                    format!("unreadable body: {}", e.body_text()),
+                    None,
+                )
+            })?;
+        let text = if bytes.is_empty() {
+            &b"{}"[..]
+        } else {
+            &bytes[..]
+        };
+        let mut de = serde_json::Deserializer::from_slice(text);
+        let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner();
+            let field = Some(felis_sim::params::field_path(&path, &inner.to_string()))
+                .filter(|f| !f.is_empty());
+            let status = if inner.is_syntax() || inner.is_eof() {
+                StatusCode::BAD_REQUEST
+            } else {
+                StatusCode::UNPROCESSABLE_ENTITY
+            };
+            ApiError {
+                status,
+                error: inner.to_string(),
+                field,
+            }
+        })?;
+        de.end().map_err(|e| {
+            ApiError::new(StatusCode::BAD_REQUEST, format!("trailing data: {e}"), None)
+        })?;
+        Ok(Body(value))
+    }
+}
+
+async fn send(st: &AppState, cmd: Command) -> Result<Json<Value>, ApiError> {
+    let reply = st
+        .live
+        .send(cmd)
+        .await
+        .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e, None))?;
+    let step = reply?;
+    Ok(Json(json!({"ok": true, "applied_at_step": step})))
+}
+
+fn finite(field: &str, v: f64) -> Result<f64, ApiError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(ApiError::invalid(field, "must be a finite number"))
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PsiReq {
+    psi: f64,
+    #[serde(default)]
+    ramp_s: f64,
+}
+
+async fn put_psi(
+    State(st): State<AppState>,
+    Body(r): Body<PsiReq>,
+) -> Result<Json<Value>, ApiError> {
+    send(
+        &st,
+        Command::SetPsi {
+            psi: finite("psi", r.psi)?,
+            ramp_s: finite("ramp_s", r.ramp_s)?,
+        },
+    )
+    .await
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LegReq {
+    leg: String,
+}
+
+async fn first_step(
+    State(st): State<AppState>,
+    Body(r): Body<LegReq>,
+) -> Result<Json<Value>, ApiError> {
+    let leg = Leg::parse(&r.leg)
+        .ok_or_else(|| ApiError::invalid("leg", "must be \"left\" or \"right\""))?;
+    send(&st, Command::FirstStep(leg)).await
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PerturbReq {
+    body: String,
+    impulse: Option<[f64; 2]>,
+    force: Option<[f64; 2]>,
+    duration_s: Option<f64>,
+}
+
+async fn perturb(
+    State(st): State<AppState>,
+    Body(r): Body<PerturbReq>,
+) -> Result<Json<Value>, ApiError> {
+    let cmd = match (r.impulse, r.force, r.duration_s) {
+        (Some(j), None, None) => Command::Impulse {
+            body: r.body,
+            impulse: j,
+        },
+        (None, Some(f), Some(d)) => Command::Force {
+            body: r.body,
+            force: f,
+            duration_s: d,
+        },
+        (None, Some(_), None) => {
+            return Err(ApiError::invalid(
+                "duration_s",
+                "a force needs a duration_s",
+            ))
+        }
+        (Some(_), _, Some(_)) => {
+            return Err(ApiError::invalid(
+                "duration_s",
+                "an impulse takes no duration_s",
+            ))
+        }
+        (Some(_), Some(_), None) => {
+            return Err(ApiError::invalid(
+                "force",
+                "give an impulse or a force, not both",
+            ))
+        }
+        (None, None, _) => return Err(ApiError::invalid("impulse", "give an impulse or a force")),
+    };
+    send(&st, cmd).await
+}
+
+async fn pause(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+    send(&st, Command::Pause).await
+}
+
+async fn resume(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+    send(&st, Command::Resume).await
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ResetReq {
+    /// An embedded set's name, or a whole parameter set (full or overlay) as an object.
+    #[serde(default)]
+    params: Option<Value>,
+}
+
+async fn reset(
+    State(st): State<AppState>,
+    Body(r): Body<ResetReq>,
+) -> Result<Json<Value>, ApiError> {
+    let params = match r.params {
+        None => None,
+        Some(Value::String(name)) => {
+            Some(ParamSet::named(&name).map_err(|e| ApiError::invalid("params", e.to_string()))?)
+        }
+        Some(v @ Value::Object(_)) => Some(ParamSet::from_json(&v.to_string()).map_err(|e| {
+            let field = if e.path.is_empty() {
+                "params".to_string()
+            } else {
+                format!("params.{}", e.path)
+            };
+            ApiError::invalid(&field, e.message)
+        })?),
+        Some(_) => {
+            return Err(ApiError::invalid(
+                "params",
+                "a set name or a parameter-set object",
+            ))
+        }
+    };
+    let out = send(&st, Command::Reset(params.clone().map(Box::new))).await?;
+    if let Some(p) = params {
+        *st.params.write().expect("params lock") = p;
+    }
+    Ok(out)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RateReq {
+    rate: Value,
+}
+
+async fn put_rate(
+    State(st): State<AppState>,
+    Body(r): Body<RateReq>,
+) -> Result<Json<Value>, ApiError> {
+    let rate = parse_rate(&r.rate).map_err(|m| ApiError::invalid("rate", m))?;
+    send(&st, Command::SetRate(rate)).await
+}
+
+/// A rate: a number in [`RATE_RANGE`] or "max".
+pub fn parse_rate(v: &Value) -> Result<Rate, String> {
+    match v {
+        Value::String(s) if s == "max" => Ok(Rate::Max),
+        Value::String(s) => s
+            .parse::<f64>()
+            .map_err(|_| format!("`{s}` is neither a number nor \"max\""))
+            .and_then(|x| parse_rate(&json!(x))),
+        Value::Number(n) => {
+            let x = n.as_f64().unwrap_or(f64::NAN);
+            if (RATE_RANGE.0..=RATE_RANGE.1).contains(&x) {
+                Ok(Rate::Factor(x))
+            } else {
+                Err(format!(
+                    "must be in [{}, {}] or \"max\"",
+                    RATE_RANGE.0, RATE_RANGE.1
+                ))
+            }
+        }
+        _ => Err("a number or \"max\"".into()),
+    }
+}
+
+async fn state(State(st): State<AppState>) -> Json<Value> {
+    Json(serde_json::to_value(&st.live.snapshot.borrow().state).expect("serialises"))
+}
+
+async fn metrics(State(st): State<AppState>) -> Json<Value> {
+    Json(serde_json::to_value(&st.live.snapshot.borrow().metrics).expect("serialises"))
+}
+
+async fn params(State(st): State<AppState>) -> Json<Value> {
+    Json(serde_json::to_value(&*st.params.read().expect("params lock")).expect("serialises"))
+}
+
+async fn healthz() -> Json<Value> {
+    Json(json!({"ok": true}))
+}
+
+async fn not_found() -> ApiError {
+    ApiError::new(StatusCode::NOT_FOUND, "no such route", None)
+}
+
+pub fn router(st: AppState) -> Router {
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/api/state", get(state))
+        .route("/api/metrics", get(metrics))
+        .route("/api/params", get(params))
+        .route("/api/psi", put(put_psi))
+        .route("/api/first-step", post(first_step))
+        .route("/api/perturb", post(perturb))
+        .route("/api/pause", post(pause))
+        .route("/api/resume", post(resume))
+        .route("/api/reset", post(reset))
+        .route("/api/rate", put(put_rate))
+        .route("/api/limits", get(|| async { Json(limits_json()) }))
+        .fallback(not_found)
+        .method_not_allowed_fallback(|| async {
+            ApiError::new(
+                StatusCode::METHOD_NOT_ALLOWED,
+                "method not allowed on this route",
+                None,
+            )
+        })
+        .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .with_state(st)
+}
+
+/// Documented input bounds, for `GET /api/limits` and the README.
+pub fn limits_json() -> Value {
+    json!({
+        "psi": [0.0, 1.0],
+        "impulse_n_s_max": limits::MAX_IMPULSE,
+        "force_n_max": limits::MAX_FORCE,
+        "force_duration_s_max": limits::MAX_FORCE_DURATION,
+        "rate": [RATE_RANGE.0, RATE_RANGE.1],
+        "body_bytes_max": MAX_BODY_BYTES,
+    })
+}

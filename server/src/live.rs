@@ -1,0 +1,390 @@
+//! The live simulation loop: one OS thread owns the [`Simulation`], steps it at a fixed dt
+//! paced to wall time, applies commands at step boundaries (so a run driven by the API is
+//! reproducible from its command log), publishes the latest snapshot (watch) and
+//! broadcasts events.
+
+use felis_sim::experiment;
+use felis_sim::sim::InputError;
+use felis_sim::{
+    Event, Leg, LegSummary, ParamSet, Phase, Simulation, Status, StepFigures, MUSCLES, SYNERGIES,
+};
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+
+/// Simulated seconds per wall second.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Rate {
+    Factor(f64),
+    /// As fast as the machine allows.
+    Max,
+}
+
+/// A number, or the string "max".
+impl Serialize for Rate {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Rate::Factor(x) => s.serialize_f64(*x),
+            Rate::Max => s.serialize_str("max"),
+        }
+    }
+}
+
+/// Bounds of `Rate::Factor`.
+pub const RATE_RANGE: (f64, f64) = (0.01, 100.0);
+
+#[derive(Debug)]
+pub enum Command {
+    SetPsi {
+        psi: f64,
+        ramp_s: f64,
+    },
+    FirstStep(Leg),
+    Impulse {
+        body: String,
+        impulse: [f64; 2],
+    },
+    Force {
+        body: String,
+        force: [f64; 2],
+        duration_s: f64,
+    },
+    Pause,
+    Resume,
+    Reset(Option<Box<ParamSet>>),
+    SetRate(Rate),
+}
+
+/// What a command answers: the step at which it applied, or why it was refused.
+pub type Reply = Result<u64, InputError>;
+
+/// One leg's state for the API.
+#[derive(Debug, Clone, Serialize)]
+pub struct LegState {
+    pub phase: Phase,
+    /// Active synergies among LO, SW, TD, ST.
+    pub synergies: Vec<&'static str>,
+    pub contact: bool,
+    /// Hip, knee, ankle (deg, the paper's angles).
+    pub joints_deg: [f64; 3],
+    /// Activations of IP, AB, PB, VL, Gas, TA, Sol.
+    pub activations: [f64; 7],
+    pub muscles: [&'static str; 7],
+}
+
+/// The latest state, as `GET /api/state` returns it.
+#[derive(Debug, Clone, Serialize)]
+pub struct State {
+    pub t: f64,
+    pub step: u64,
+    pub psi: f64,
+    pub rate: Rate,
+    pub paused: bool,
+    pub fallen: bool,
+    pub status: Status,
+    pub support_x: f64,
+    pub support_speed: f64,
+    pub params: String,
+    pub legs: Legs<LegState>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Legs<T> {
+    pub left: T,
+    pub right: T,
+}
+
+/// Gait metrics so far, as `GET /api/metrics` returns them.
+#[derive(Debug, Clone, Serialize)]
+pub struct Metrics {
+    pub t: f64,
+    /// Figures over the whole run after the first 2 s.
+    pub since_s: f64,
+    pub speed_m_s: f64,
+    pub phase_lag: Option<f64>,
+    pub legs: Legs<LegSummary>,
+    /// The last few completed steps of each leg.
+    pub recent: Legs<Vec<RecentStep>>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RecentStep {
+    pub t_start: f64,
+    #[serde(flatten)]
+    pub figures: StepFigures,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Snapshot {
+    pub state: State,
+    pub metrics: Metrics,
+}
+
+/// The handle the HTTP side holds.
+#[derive(Clone)]
+pub struct Live {
+    commands: mpsc::Sender<(Command, oneshot::Sender<Reply>)>,
+    pub snapshot: watch::Receiver<Arc<Snapshot>>,
+    /// Subscribe for gait and fall events (the stream endpoint of a later stage uses it).
+    #[allow(dead_code)]
+    pub events: broadcast::Sender<Event>,
+}
+
+impl Live {
+    /// Send a command and wait for the step at which it applied.
+    pub async fn send(&self, cmd: Command) -> Result<Reply, &'static str> {
+        let (tx, rx) = oneshot::channel();
+        self.commands
+            .send((cmd, tx))
+            .await
+            .map_err(|_| "simulation loop stopped")?;
+        rx.await.map_err(|_| "simulation loop stopped")
+    }
+}
+
+/// How the loop starts.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub params: ParamSet,
+    pub psi: f64,
+    pub rate: Rate,
+    /// Evoke the first step (left leg) after this much simulated standing.
+    pub auto_start_s: Option<f64>,
+}
+
+const RECENT: usize = 8;
+const METRICS_SINCE_S: f64 = 2.0;
+/// Snapshots are published at most this often (wall time).
+const PUBLISH_EVERY: Duration = Duration::from_millis(10);
+
+fn leg_state(o: &felis_sim::Observation, l: usize) -> LegState {
+    let leg = &o.legs[l];
+    LegState {
+        phase: leg.phase,
+        synergies: SYNERGIES
+            .iter()
+            .zip(leg.synergies)
+            .filter(|(_, on)| *on)
+            .map(|(n, _)| *n)
+            .collect(),
+        contact: leg.contact,
+        joints_deg: leg.joints.map(f64::to_degrees),
+        activations: leg.muscles.map(|m| m.a),
+        muscles: MUSCLES,
+    }
+}
+
+fn snapshot(sim: &Simulation, rate: Rate, paused: bool) -> Snapshot {
+    let o = sim.observe();
+    let g = sim.gait();
+    let f = experiment::figures(sim, METRICS_SINCE_S.min(sim.time()), sim.time());
+    let recent = |l: usize| {
+        let s = g.steps(l);
+        s[s.len().saturating_sub(RECENT)..]
+            .iter()
+            .map(|s| RecentStep {
+                t_start: s.t_start,
+                figures: s.figures,
+            })
+            .collect()
+    };
+    Snapshot {
+        state: State {
+            t: o.t,
+            step: o.step,
+            psi: o.psi,
+            rate,
+            paused,
+            fallen: sim.fallen(),
+            status: o.status,
+            support_x: o.support.x,
+            support_speed: o.support_speed,
+            params: sim.params().name.clone(),
+            legs: Legs {
+                left: leg_state(&o, 0),
+                right: leg_state(&o, 1),
+            },
+        },
+        metrics: Metrics {
+            t: o.t,
+            since_s: METRICS_SINCE_S,
+            speed_m_s: f.speed_m_s,
+            phase_lag: f.phase_lag,
+            legs: Legs {
+                left: f.legs.left,
+                right: f.legs.right,
+            },
+            recent: Legs {
+                left: recent(0),
+                right: recent(1),
+            },
+        },
+    }
+}
+
+/// Start the loop on its own thread.
+pub fn spawn(opts: Options) -> Result<Live, felis_sim::ParamError> {
+    let sim = new_sim(&opts.params, opts.psi)?;
+    let (cmd_tx, cmd_rx) = mpsc::channel(64);
+    let (snap_tx, snap_rx) = watch::channel(Arc::new(snapshot(&sim, opts.rate, false)));
+    let (ev_tx, _) = broadcast::channel(1024);
+    let events = ev_tx.clone();
+    std::thread::Builder::new()
+        .name("felis-sim".into())
+        .spawn(move || run(sim, opts, cmd_rx, snap_tx, ev_tx))
+        .expect("spawn the simulation thread");
+    Ok(Live {
+        commands: cmd_tx,
+        snapshot: snap_rx,
+        events,
+    })
+}
+
+fn new_sim(params: &ParamSet, psi: f64) -> Result<Simulation, felis_sim::ParamError> {
+    let mut sim = Simulation::new(params.clone())?;
+    sim.set_psi(psi).map_err(|e| felis_sim::ParamError {
+        path: "psi".into(),
+        message: e.message,
+    })?;
+    Ok(sim)
+}
+
+struct Loop {
+    sim: Simulation,
+    params: ParamSet,
+    rate: Rate,
+    paused: bool,
+    auto_start_s: Option<f64>,
+    evoked: bool,
+    /// Wall time and sim time at the last change of pacing.
+    anchor: (Instant, f64),
+}
+
+impl Loop {
+    fn apply(&mut self, cmd: Command) -> Reply {
+        let step = self.sim.step_count();
+        match cmd {
+            Command::SetPsi { psi, ramp_s } => self.sim.ramp_psi(psi, ramp_s)?,
+            Command::FirstStep(leg) => {
+                self.sim.first_step(leg);
+                self.evoked = true;
+            }
+            Command::Impulse { body, impulse } => self.sim.impulse(&body, impulse)?,
+            Command::Force {
+                body,
+                force,
+                duration_s,
+            } => self.sim.force(&body, force, duration_s)?,
+            Command::Pause => self.paused = true,
+            Command::Resume => {
+                self.paused = false;
+                self.reanchor();
+            }
+            Command::Reset(params) => {
+                let params = params.map_or_else(|| self.params.clone(), |p| *p);
+                let psi = self.sim.psi();
+                self.sim = new_sim(&params, psi).map_err(|e| InputError {
+                    field: "params",
+                    message: e.to_string(),
+                })?;
+                self.params = params;
+                self.evoked = false;
+                self.reanchor();
+            }
+            Command::SetRate(rate) => {
+                self.rate = rate;
+                self.reanchor();
+            }
+        }
+        Ok(step)
+    }
+
+    fn reanchor(&mut self) {
+        self.anchor = (Instant::now(), self.sim.time());
+    }
+
+    /// Steps due now under the pacing (bounded so commands stay responsive).
+    fn due(&self) -> u64 {
+        const MAX_BATCH: u64 = 500;
+        if self.paused || self.sim.fallen() {
+            return 0;
+        }
+        match self.rate {
+            Rate::Max => MAX_BATCH,
+            Rate::Factor(r) => {
+                let target = self.anchor.1 + r * self.anchor.0.elapsed().as_secs_f64();
+                (((target - self.sim.time()) / self.sim.dt())
+                    .floor()
+                    .max(0.0) as u64)
+                    .min(MAX_BATCH)
+            }
+        }
+    }
+}
+
+fn run(
+    sim: Simulation,
+    opts: Options,
+    mut commands: mpsc::Receiver<(Command, oneshot::Sender<Reply>)>,
+    snapshots: watch::Sender<Arc<Snapshot>>,
+    events: broadcast::Sender<Event>,
+) {
+    let mut lp = Loop {
+        sim,
+        params: opts.params,
+        rate: opts.rate,
+        paused: false,
+        auto_start_s: opts.auto_start_s,
+        evoked: false,
+        anchor: (Instant::now(), 0.0),
+    };
+    let mut last_publish = Instant::now();
+    loop {
+        loop {
+            match commands.try_recv() {
+                Ok((cmd, reply)) => {
+                    let r = lp.apply(cmd);
+                    // Publish before replying, so a client that reads the state after
+                    // its command's reply sees the command's effect.
+                    if snapshots
+                        .send(Arc::new(snapshot(&lp.sim, lp.rate, lp.paused)))
+                        .is_err()
+                    {
+                        return;
+                    }
+                    // The client may have gone away; the command applied anyway.
+                    let _ = reply.send(r);
+                }
+                Err(mpsc::error::TryRecvError::Empty) => break,
+                Err(mpsc::error::TryRecvError::Disconnected) => return,
+            }
+        }
+        let n = lp.due();
+        for _ in 0..n {
+            if let Some(at) = lp.auto_start_s {
+                if !lp.evoked && lp.sim.time() >= at {
+                    lp.sim.first_step(Leg::Left);
+                    lp.evoked = true;
+                }
+            }
+            for e in lp.sim.step() {
+                // No subscribers is fine.
+                let _ = events.send(*e);
+            }
+        }
+        // Commands published already; otherwise only new steps change the state.
+        if n > 0 && last_publish.elapsed() >= PUBLISH_EVERY {
+            if snapshots
+                .send(Arc::new(snapshot(&lp.sim, lp.rate, lp.paused)))
+                .is_err()
+            {
+                return;
+            }
+            last_publish = Instant::now();
+        }
+        if n == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}

@@ -1,0 +1,242 @@
+//! End-to-end: the real `felis serve` binary on an ephemeral loopback port, driven over HTTP.
+use serde_json::{json, Value};
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+struct Server {
+    child: Child,
+    base: String,
+}
+
+impl Server {
+    fn start(args: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
+            .args(["serve", "--bind", "127.0.0.1:0"])
+            .args(args)
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start felis serve");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let base = line
+            .trim()
+            .strip_prefix("felis: listening on ")
+            .unwrap_or_else(|| panic!("unexpected first line: {line:?}"))
+            .to_string();
+        Server { child, base }
+    }
+
+    fn call(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
+        let req =
+            ureq::request(method, &format!("{}{path}", self.base)).timeout(Duration::from_secs(10));
+        let res = match body {
+            Some(b) => req.set("Content-Type", "application/json").send_string(b),
+            None => req.call(),
+        };
+        let resp = match res {
+            Ok(r) => r,
+            Err(ureq::Error::Status(_, r)) => r,
+            Err(e) => panic!("{method} {path}: {e}"),
+        };
+        let status = resp.status();
+        let text = resp.into_string().unwrap();
+        let v = serde_json::from_str(&text)
+            .unwrap_or_else(|_| panic!("{method} {path}: not JSON: {text}"));
+        (status, v)
+    }
+
+    fn get(&self, path: &str) -> Value {
+        let (s, v) = self.call("GET", path, None);
+        assert_eq!(s, 200, "GET {path}: {v}");
+        v
+    }
+
+    fn ok(&self, method: &str, path: &str, body: Value) -> Value {
+        let (s, v) = self.call(method, path, Some(&body.to_string()));
+        assert_eq!(s, 200, "{method} {path} {body}: {v}");
+        v
+    }
+
+    /// Wait until simulated time passes `t` (s).
+    fn wait_sim(&self, t: f64) -> Value {
+        let start = Instant::now();
+        loop {
+            let s = self.get("/api/state");
+            if s["t"].as_f64().unwrap() >= t {
+                return s;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "simulation stalled at {s}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Mean forward speed over the next `secs` simulated seconds.
+    fn speed_over(&self, secs: f64) -> f64 {
+        let a = self.get("/api/state");
+        let b = self.wait_sim(a["t"].as_f64().unwrap() + secs);
+        (b["support_x"].as_f64().unwrap() - a["support_x"].as_f64().unwrap())
+            / (b["t"].as_f64().unwrap() - a["t"].as_f64().unwrap())
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .arg(self.child.id().to_string())
+            .status();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn serve_drive_and_refuse_bad_input() {
+    let srv = Server::start(&["--rate", "max", "--psi", "0.1"]);
+    assert_eq!(srv.get("/healthz")["ok"], true);
+
+    // The default experiment starts walking by itself.
+    let s = srv.wait_sim(4.0);
+    assert_eq!(s["fallen"], false, "{s}");
+    assert_eq!(s["params"], "tuned");
+    let slow = srv.speed_over(4.0);
+
+    // Psi up: the speed goes up.
+    let r = srv.ok("PUT", "/api/psi", json!({"psi": 0.4, "ramp_s": 1.0}));
+    assert!(r["applied_at_step"].as_u64().unwrap() > 0);
+    srv.wait_sim(srv.get("/api/state")["t"].as_f64().unwrap() + 3.0);
+    let fast = srv.speed_over(4.0);
+    assert!(fast > slow + 0.1, "speed {slow:.3} -> {fast:.3} m/s");
+    assert!((srv.get("/api/state")["psi"].as_f64().unwrap() - 0.4).abs() < 1e-12);
+
+    // A push on the pelvis is accepted and applied at a step boundary.
+    srv.ok(
+        "POST",
+        "/api/perturb",
+        json!({"body": "pelvis", "impulse": [0.2, 0.0]}),
+    );
+    srv.ok(
+        "POST",
+        "/api/perturb",
+        json!({"body": "spine", "force": [2.0, 0.0], "duration_s": 0.2}),
+    );
+
+    // Pause: time stands still; resume: it moves again.
+    srv.ok("POST", "/api/pause", json!({}));
+    let t0 = srv.get("/api/state")["t"].as_f64().unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let s = srv.get("/api/state");
+    assert_eq!(s["paused"], true);
+    assert_eq!(s["t"].as_f64().unwrap(), t0);
+    srv.ok("POST", "/api/resume", json!({}));
+    srv.wait_sim(t0 + 0.5);
+
+    let m = srv.get("/api/metrics");
+    assert!(m["legs"]["left"]["steps"].as_u64().unwrap() >= 5, "{m}");
+    assert!(!m["recent"]["left"].as_array().unwrap().is_empty());
+    assert_eq!(srv.get("/api/params")["name"], "tuned");
+
+    // Bad input: each a 4xx JSON error, naming the field where there is one.
+    let bad: &[(&str, &str, &str, Option<&str>)] = &[
+        ("PUT", "/api/psi", "{\"psi\": 1.5}", Some("psi")),
+        ("PUT", "/api/psi", "{\"psi\": -0.1}", Some("psi")),
+        ("PUT", "/api/psi", "{\"psi\": \"fast\"}", Some("psi")),
+        (
+            "PUT",
+            "/api/psi",
+            "{\"psi\": 0.3, \"ramp_s\": -1}",
+            Some("ramp_s"),
+        ),
+        (
+            "PUT",
+            "/api/psi",
+            "{\"psi\": 0.3, \"speed\": 1}",
+            Some("speed"),
+        ),
+        ("PUT", "/api/psi", "{\"psi\": 1e400}", None),
+        ("PUT", "/api/psi", "{\"psi\": 0.3", None),
+        ("PUT", "/api/psi", "not json", None),
+        (
+            "POST",
+            "/api/first-step",
+            "{\"leg\": \"middle\"}",
+            Some("leg"),
+        ),
+        ("POST", "/api/first-step", "{}", Some("leg")),
+        (
+            "POST",
+            "/api/perturb",
+            "{\"body\": \"tail\", \"impulse\": [0.1, 0]}",
+            Some("body"),
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            "{\"body\": \"pelvis\", \"impulse\": [1000, 0]}",
+            Some("impulse"),
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            "{\"body\": \"pelvis\", \"impulse\": [0.1]}",
+            Some("impulse"),
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            "{\"body\": \"pelvis\", \"force\": [1, 0]}",
+            Some("duration_s"),
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            "{\"body\": \"pelvis\", \"force\": [1, 0], \"duration_s\": -2}",
+            Some("duration_s"),
+        ),
+        (
+            "POST",
+            "/api/perturb",
+            "{\"body\": \"pelvis\"}",
+            Some("impulse"),
+        ),
+        ("PUT", "/api/rate", "{\"rate\": 0}", Some("rate")),
+        ("PUT", "/api/rate", "{\"rate\": \"warp\"}", Some("rate")),
+        (
+            "POST",
+            "/api/reset",
+            "{\"params\": \"nosuchset\"}",
+            Some("params"),
+        ),
+        (
+            "POST",
+            "/api/reset",
+            "{\"params\": {\"name\": \"x\"}}",
+            Some("params.description"),
+        ),
+        ("GET", "/api/nothing", "", None),
+        ("DELETE", "/api/state", "", None),
+    ];
+    for (method, path, body, field) in bad {
+        let (status, v) = srv.call(method, path, (!body.is_empty()).then_some(*body));
+        assert!(
+            (400..500).contains(&status),
+            "{method} {path} {body}: status {status} {v}"
+        );
+        assert!(v["error"].is_string(), "{method} {path} {body}: {v}");
+        if let Some(f) = field {
+            assert_eq!(v["field"], *f, "{method} {path} {body}: {v}");
+        }
+    }
+    // Nothing of that changed Psi, and the loop still steps.
+    let s = srv.get("/api/state");
+    assert!((s["psi"].as_f64().unwrap() - 0.4).abs() < 1e-12);
+    srv.wait_sim(s["t"].as_f64().unwrap() + 0.5);
+
+    // Reset to a named set restarts the run with it.
+    srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
+    assert!(srv.get("/api/state")["t"].as_f64().unwrap() < s["t"].as_f64().unwrap());
+}
