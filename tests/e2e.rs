@@ -240,3 +240,43 @@ fn serve_drive_and_refuse_bad_input() {
     srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
     assert!(srv.get("/api/state")["t"].as_f64().unwrap() < s["t"].as_f64().unwrap());
 }
+
+#[test]
+fn stream_carries_snapshots_and_gait_events() {
+    let srv = Server::start(&["--rate", "max"]);
+    let resp = ureq::get(&format!("{}/api/stream", srv.base))
+        .timeout(Duration::from_secs(20))
+        .call()
+        .unwrap();
+    assert!(resp
+        .header("content-type")
+        .unwrap_or("")
+        .starts_with("text/event-stream"));
+    let mut reader = BufReader::new(resp.into_reader());
+    let (mut snapshots, mut touchdowns, mut last_t) = (0, 0, -1.0);
+    let start = Instant::now();
+    let mut kind = String::new();
+    while (snapshots < 20 || touchdowns < 2) && start.elapsed() < Duration::from_secs(15) {
+        let mut line = String::new();
+        reader.read_line(&mut line).unwrap();
+        if let Some(k) = line.strip_prefix("event: ") {
+            kind = k.trim().to_string();
+        } else if let Some(data) = line.strip_prefix("data: ") {
+            let v: Value = serde_json::from_str(data.trim()).unwrap();
+            match kind.as_str() {
+                "snapshot" => {
+                    let t = v["t"].as_f64().unwrap();
+                    assert!(t >= last_t, "snapshots go forward in time");
+                    last_t = t;
+                    snapshots += 1;
+                }
+                "event" => touchdowns += usize::from(v["kind"] == "touch_down"),
+                other => panic!("unknown event kind {other}"),
+            }
+        }
+    }
+    assert!(
+        snapshots >= 20 && touchdowns >= 2,
+        "{snapshots} snapshots, {touchdowns} touch-downs"
+    );
+}

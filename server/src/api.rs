@@ -5,6 +5,7 @@
 use crate::live::{Command, Live, Rate, RATE_RANGE};
 use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::StatusCode;
+use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
@@ -304,6 +305,36 @@ async fn params(State(st): State<AppState>) -> Json<Value> {
     Json(serde_json::to_value(&*st.params.read().expect("params lock")).expect("serialises"))
 }
 
+/// Snapshots are streamed at this rate at most.
+const STREAM_HZ: u64 = 30;
+
+/// Server-Sent Events: `snapshot` (the state, at most 30 Hz) and `event` (every gait or
+/// fall event). A slow client skips snapshots (only the latest is kept) and, past the
+/// broadcast buffer, events; it never holds up the simulation.
+async fn stream(
+    State(st): State<AppState>,
+) -> Sse<impl tokio_stream::Stream<Item = Result<SseEvent, std::convert::Infallible>>> {
+    use tokio_stream::wrappers::{BroadcastStream, IntervalStream};
+    use tokio_stream::StreamExt;
+    let snap = st.live.snapshot.clone();
+    let ticks = IntervalStream::new(tokio::time::interval(std::time::Duration::from_millis(
+        1000 / STREAM_HZ,
+    )))
+    .map(move |_| {
+        let data = serde_json::to_string(&snap.borrow().state).expect("serialises");
+        Ok(SseEvent::default().event("snapshot").data(data))
+    });
+    let events = BroadcastStream::new(st.live.events.subscribe()).filter_map(|e| {
+        // Lagged: skip what was missed.
+        e.ok().map(|e| {
+            Ok(SseEvent::default()
+                .event("event")
+                .data(serde_json::to_string(&e).expect("serialises")))
+        })
+    });
+    Sse::new(ticks.merge(events)).keep_alive(KeepAlive::default())
+}
+
 async fn healthz() -> Json<Value> {
     Json(json!({"ok": true}))
 }
@@ -325,6 +356,7 @@ pub fn router(st: AppState) -> Router {
         .route("/api/resume", post(resume))
         .route("/api/reset", post(reset))
         .route("/api/rate", put(put_rate))
+        .route("/api/stream", get(stream))
         .route("/api/limits", get(|| async { Json(limits_json()) }))
         .fallback(not_found)
         .method_not_allowed_fallback(|| async {

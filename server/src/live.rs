@@ -126,8 +126,7 @@ pub struct Snapshot {
 pub struct Live {
     commands: mpsc::Sender<(Command, oneshot::Sender<Reply>)>,
     pub snapshot: watch::Receiver<Arc<Snapshot>>,
-    /// Subscribe for gait and fall events (the stream endpoint of a later stage uses it).
-    #[allow(dead_code)]
+    /// Subscribe for gait and fall events.
     pub events: broadcast::Sender<Event>,
 }
 
