@@ -236,6 +236,35 @@ fn serve_drive_and_refuse_bad_input() {
     assert!((s["psi"].as_f64().unwrap() - 0.4).abs() < 1e-12);
     srv.wait_sim(s["t"].as_f64().unwrap() + 0.5);
 
+    // The OpenAPI document lists every route, and its GET routes answer.
+    let doc = srv.get("/api/openapi.json");
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = doc["paths"].as_object().unwrap();
+    for p in [
+        "/api/state",
+        "/api/metrics",
+        "/api/psi",
+        "/api/first-step",
+        "/api/perturb",
+        "/api/pause",
+        "/api/resume",
+        "/api/reset",
+        "/api/rate",
+        "/api/params",
+        "/api/stream",
+        "/healthz",
+    ] {
+        assert!(
+            paths.contains_key(p),
+            "{p} missing from the OpenAPI document"
+        );
+    }
+    for (p, ops) in paths {
+        if ops.get("get").is_some() && p != "/api/stream" {
+            srv.get(p);
+        }
+    }
+
     // Reset to a named set restarts the run with it.
     srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
     assert!(srv.get("/api/state")["t"].as_f64().unwrap() < s["t"].as_f64().unwrap());

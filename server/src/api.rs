@@ -15,6 +15,7 @@ use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use serde_json::{json, Value};
 use std::sync::{Arc, RwLock};
+use utoipa::{OpenApi, ToSchema};
 
 /// Largest request body accepted (a full parameter set is about 70 kB).
 pub const MAX_BODY_BYTES: usize = 256 * 1024;
@@ -126,14 +127,17 @@ fn finite(field: &str, v: f64) -> Result<f64, ApiError> {
     }
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct PsiReq {
+    /// Descending drive, in [0, 1].
     psi: f64,
+    /// Ramp linearly to `psi` over this time (s, >= 0; 0 = at once).
     #[serde(default)]
     ramp_s: f64,
 }
 
+#[utoipa::path(put, path = "/api/psi", request_body = PsiReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn put_psi(
     State(st): State<AppState>,
     Body(r): Body<PsiReq>,
@@ -148,12 +152,14 @@ async fn put_psi(
     .await
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct LegReq {
+    /// `left` or `right`.
     leg: String,
 }
 
+#[utoipa::path(post, path = "/api/first-step", request_body = LegReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn first_step(
     State(st): State<AppState>,
     Body(r): Body<LegReq>,
@@ -163,15 +169,20 @@ async fn first_step(
     send(&st, Command::FirstStep(leg)).await
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct PerturbReq {
+    /// `support`, `spine`, `pelvis`, or `<left|right>/<thigh|shank|foot>`.
     body: String,
+    /// Impulse (N s, x forward, y up), at most 2 N s; or give `force` and `duration_s`.
     impulse: Option<[f64; 2]>,
+    /// Force (N), at most 50 N.
     force: Option<[f64; 2]>,
+    /// Duration of the force (s), in (0, 10].
     duration_s: Option<f64>,
 }
 
+#[utoipa::path(post, path = "/api/perturb", request_body = PerturbReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn perturb(
     State(st): State<AppState>,
     Body(r): Body<PerturbReq>,
@@ -209,22 +220,27 @@ async fn perturb(
     send(&st, cmd).await
 }
 
+#[utoipa::path(post, path = "/api/pause", responses((status = 200, body = Applied)))]
 async fn pause(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     send(&st, Command::Pause).await
 }
 
+#[utoipa::path(post, path = "/api/resume", responses((status = 200, body = Applied)))]
 async fn resume(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     send(&st, Command::Resume).await
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct ResetReq {
-    /// An embedded set's name, or a whole parameter set (full or overlay) as an object.
+    /// An embedded set's name, or a whole parameter set (full or overlay) as an object;
+    /// absent: the current set.
     #[serde(default)]
+    #[schema(value_type = Option<Object>)]
     params: Option<Value>,
 }
 
+#[utoipa::path(post, path = "/api/reset", request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn reset(
     State(st): State<AppState>,
     Body(r): Body<ResetReq>,
@@ -256,12 +272,31 @@ async fn reset(
     Ok(out)
 }
 
-#[derive(Deserialize)]
+#[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 struct RateReq {
+    /// Simulated seconds per wall second in [0.01, 100], or "max".
+    #[schema(value_type = Object)]
     rate: Value,
 }
 
+/// A command's answer.
+#[derive(serde::Serialize, ToSchema)]
+struct Applied {
+    ok: bool,
+    /// The simulation step at whose boundary the command applied.
+    applied_at_step: u64,
+}
+
+/// Every error.
+#[derive(serde::Serialize, ToSchema)]
+struct ErrorBody {
+    error: String,
+    /// The offending input field, if there is one.
+    field: Option<String>,
+}
+
+#[utoipa::path(put, path = "/api/rate", request_body = RateReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn put_rate(
     State(st): State<AppState>,
     Body(r): Body<RateReq>,
@@ -293,14 +328,17 @@ pub fn parse_rate(v: &Value) -> Result<Rate, String> {
     }
 }
 
+#[utoipa::path(get, path = "/api/state", responses((status = 200, description = "time, Psi, rate, paused, fallen, support x and speed, each leg's phase, synergies, contact, joint angles, activations", body = Object)))]
 async fn state(State(st): State<AppState>) -> Json<Value> {
     Json(serde_json::to_value(&st.live.snapshot.borrow().state).expect("serialises"))
 }
 
+#[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = Object)))]
 async fn metrics(State(st): State<AppState>) -> Json<Value> {
     Json(serde_json::to_value(&st.live.snapshot.borrow().metrics).expect("serialises"))
 }
 
+#[utoipa::path(get, path = "/api/params", responses((status = 200, description = "the active parameter set", body = Object)))]
 async fn params(State(st): State<AppState>) -> Json<Value> {
     Json(serde_json::to_value(&*st.params.read().expect("params lock")).expect("serialises"))
 }
@@ -311,6 +349,7 @@ const STREAM_HZ: u64 = 30;
 /// Server-Sent Events: `snapshot` (the state, at most 30 Hz) and `event` (every gait or
 /// fall event). A slow client skips snapshots (only the latest is kept) and, past the
 /// broadcast buffer, events; it never holds up the simulation.
+#[utoipa::path(get, path = "/api/stream", responses((status = 200, description = "text/event-stream: `snapshot` events (the state, <= 30 Hz) and `event` events (touch_down, lift_off, phase, fall)")))]
 async fn stream(
     State(st): State<AppState>,
 ) -> Sse<impl tokio_stream::Stream<Item = Result<SseEvent, std::convert::Infallible>>> {
@@ -335,6 +374,7 @@ async fn stream(
     Sse::new(ticks.merge(events)).keep_alive(KeepAlive::default())
 }
 
+#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Object)))]
 async fn healthz() -> Json<Value> {
     Json(json!({"ok": true}))
 }
@@ -357,7 +397,8 @@ pub fn router(st: AppState) -> Router {
         .route("/api/reset", post(reset))
         .route("/api/rate", put(put_rate))
         .route("/api/stream", get(stream))
-        .route("/api/limits", get(|| async { Json(limits_json()) }))
+        .route("/api/limits", get(limits))
+        .route("/api/openapi.json", get(|| async { Json(openapi()) }))
         .fallback(not_found)
         .method_not_allowed_fallback(|| async {
             ApiError::new(
@@ -368,6 +409,30 @@ pub fn router(st: AppState) -> Router {
         })
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
         .with_state(st)
+}
+
+#[utoipa::path(get, path = "/api/limits", responses((status = 200, description = "every input bound", body = Object)))]
+async fn limits() -> Json<Value> {
+    Json(limits_json())
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "Felis",
+        description = "Live neuromechanical cat-locomotion experiments: the Maufroy et al. (2008) leg controller on a rapier2d hind-leg rig."
+    ),
+    paths(
+        healthz, state, metrics, params, limits, put_psi, first_step, perturb, pause, resume,
+        reset, put_rate, stream
+    ),
+    components(schemas(PsiReq, LegReq, PerturbReq, ResetReq, RateReq, Applied, ErrorBody))
+)]
+struct ApiDoc;
+
+/// The OpenAPI document, generated from the handlers' annotations.
+pub fn openapi() -> Value {
+    serde_json::to_value(ApiDoc::openapi()).expect("serialises")
 }
 
 /// Documented input bounds, for `GET /api/limits` and the README.
