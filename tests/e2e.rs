@@ -309,3 +309,60 @@ fn stream_carries_snapshots_and_gait_events() {
         "{snapshots} snapshots, {touchdowns} touch-downs"
     );
 }
+
+/// Run the Rerun CLI (installed from PyPI by .ci/run: rerun-sdk, same version as the crate).
+fn rerun_cli(args: &[&str]) -> (bool, String) {
+    let out = Command::new("rerun")
+        .args(args)
+        .output()
+        .expect("the `rerun` CLI (pip install rerun-sdk==0.36.3) must be on PATH");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+fn verify(path: &std::path::Path) {
+    let (ok, text) = rerun_cli(&["rrd", "verify", path.to_str().unwrap()]);
+    // An empty or junk file passes with "0 files verified": require exactly one.
+    assert!(
+        ok && text.contains("1 file verified"),
+        "rerun rrd verify {}: {text}",
+        path.display()
+    );
+}
+
+#[test]
+fn headless_recordings_are_valid_and_reproducible() {
+    let dir = std::env::temp_dir().join(format!("felis-e2e-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let paths = [dir.join("a.rrd"), dir.join("b.rrd")];
+    for p in &paths {
+        let st = Command::new(env!("CARGO_BIN_EXE_felis"))
+            .args([
+                "record",
+                "--psi",
+                "0.3",
+                "--duration",
+                "2",
+                "--out",
+                p.to_str().unwrap(),
+            ])
+            .status()
+            .unwrap();
+        assert!(st.success());
+        verify(p);
+    }
+    // Unordered: the Rerun data model is unordered (static chunks may flush in any order).
+    let (same, text) = rerun_cli(&[
+        "rrd",
+        "compare",
+        "--unordered",
+        paths[0].to_str().unwrap(),
+        paths[1].to_str().unwrap(),
+    ]);
+    assert!(same, "two recordings of the same inputs differ: {text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -3,6 +3,7 @@
 
 mod api;
 mod live;
+mod rerun_log;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -29,6 +30,8 @@ enum Cmd {
     Serve(ServeArgs),
     /// One headless run; prints gait figures.
     Run(RunArgs),
+    /// A headless run recorded to a Rerun `.rrd` file, as fast as the machine allows.
+    Record(RecordArgs),
     /// One run per Psi value, in parallel on all cores.
     Sweep(SweepArgs),
     /// Headless real-time factor of a walk with no logging.
@@ -100,6 +103,18 @@ struct RunArgs {
     psi_ramp: f64,
     #[command(flatten)]
     common: Common,
+}
+
+#[derive(Args)]
+struct RecordArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Output file.
+    #[arg(long, default_value = "recordings/walk.rrd")]
+    out: std::path::PathBuf,
+    /// Rate of the neuron and muscle traces (Hz of simulated time).
+    #[arg(long, default_value_t = rerun_log::DEFAULT_TRACE_HZ)]
+    trace_hz: f64,
 }
 
 #[derive(Args)]
@@ -179,11 +194,68 @@ fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
     })
 }
 
+/// The protocol of `felis run` / `felis record`: constant Psi or a schedule.
+fn run_protocol(a: &RunArgs) -> Result<Protocol> {
+    let schedule = match (&a.psi_schedule, a.psi) {
+        (Some(s), _) => {
+            Protocol::parse_schedule(s).map_err(|e| anyhow::anyhow!("--psi-schedule: {e}"))?
+        }
+        (None, p) => {
+            let psi = p.unwrap_or(0.25);
+            if !(0.0..=1.0).contains(&psi) {
+                bail!("--psi must be in [0, 1]");
+            }
+            vec![(0.0, psi)]
+        }
+    };
+    if !(a.psi_ramp.is_finite() && a.psi_ramp >= 0.0) {
+        bail!("--psi-ramp must be >= 0");
+    }
+    Ok(Protocol {
+        psi_ramp_s: a.psi_ramp,
+        ..protocol(&a.common, schedule)?
+    })
+}
+
+fn record(a: RecordArgs) -> Result<()> {
+    let p = run_protocol(&a.run)?;
+    let params = load_params(&a.run.common.params)?;
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    // Same inputs, same recording id: two identical runs give identical files.
+    let id = format!(
+        "felis-{}-{:?}-{}-{:?}",
+        params.name, p.psi_schedule, p.duration_s, a.run.common.dt
+    );
+    let rec = rerun_log::file_stream(&a.out, &id)
+        .with_context(|| format!("opening {}", a.out.display()))?;
+    let probe = felis_sim::Simulation::new(params.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut logger = rerun_log::Logger::new(rec, &probe, a.trace_hz)?;
+    drop(probe);
+    let t = timed_run(params, a.run.common.dt, &p, |sim, events| {
+        logger.log(sim, events)
+    })?;
+    logger.flush();
+    drop(logger);
+    eprintln!(
+        "felis: recorded {:.1} s of simulation to {} in {:.1} s ({:.1}x real time)",
+        t.report.steps_simulated as f64 * t.report.dt_s,
+        a.out.display(),
+        t.wall_s,
+        t.realtime_factor
+    );
+    if a.run.common.json {
+        println!("{}", serde_json::to_string_pretty(&t)?);
+    }
+    Ok(())
+}
+
 fn timed_run(
     params: ParamSet,
     dt: Option<f64>,
     p: &Protocol,
-    progress: impl FnMut(&felis_sim::Simulation),
+    progress: impl FnMut(&felis_sim::Simulation, &[felis_sim::Event]),
 ) -> Result<Timed> {
     let start = Instant::now();
     let (_, report) =
@@ -333,26 +405,10 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Serve(a) => serve(a)?,
+        Cmd::Record(a) => record(a)?,
         Cmd::Run(a) => {
-            let schedule = match (&a.psi_schedule, a.psi) {
-                (Some(s), _) => Protocol::parse_schedule(s)
-                    .map_err(|e| anyhow::anyhow!("--psi-schedule: {e}"))?,
-                (None, p) => {
-                    let psi = p.unwrap_or(0.25);
-                    if !(0.0..=1.0).contains(&psi) {
-                        bail!("--psi must be in [0, 1]");
-                    }
-                    vec![(0.0, psi)]
-                }
-            };
-            if !(a.psi_ramp.is_finite() && a.psi_ramp >= 0.0) {
-                bail!("--psi-ramp must be >= 0");
-            }
-            let p = Protocol {
-                psi_ramp_s: a.psi_ramp,
-                ..protocol(&a.common, schedule)?
-            };
-            let t = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_| {})?;
+            let p = run_protocol(&a)?;
+            let t = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_, _| {})?;
             if a.common.json {
                 println!("{}", serde_json::to_string_pretty(&t)?);
             } else {
@@ -374,7 +430,7 @@ fn main() -> Result<()> {
                 .map(|&psi| {
                     let p = protocol(&a.common, vec![(0.0, psi)])?;
                     let mut last = 0.0;
-                    timed_run(params.clone(), a.common.dt, &p, |sim| {
+                    timed_run(params.clone(), a.common.dt, &p, |sim, _| {
                         if sim.time() - last >= 1.0 {
                             last = sim.time();
                             bar.inc(1);
@@ -394,7 +450,7 @@ fn main() -> Result<()> {
             let p = Protocol::constant(a.psi, a.duration);
             let mut rtfs = Vec::new();
             for _ in 0..a.repeats.max(1) {
-                let t = timed_run(params.clone(), None, &p, |_| {})?;
+                let t = timed_run(params.clone(), None, &p, |_, _| {})?;
                 eprintln!(
                     "  {:.2} s wall, {:.1}x real time, fallen {}",
                     t.wall_s, t.realtime_factor, t.report.fallen

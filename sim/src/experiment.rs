@@ -137,13 +137,13 @@ pub fn figures(sim: &Simulation, t0: f64, t1: f64) -> Figures {
     }
 }
 
-/// Run a protocol to its end (or a fall). `on_step` sees the simulation after every step
-/// (for progress, logging or traces).
+/// Run a protocol to its end (or a fall). `on_step` sees the simulation and the step's
+/// events after every step (for progress, logging or traces).
 pub fn run(
     params: ParamSet,
     dt: Option<f64>,
     protocol: &Protocol,
-    mut on_step: impl FnMut(&Simulation),
+    mut on_step: impl FnMut(&Simulation, &[crate::Event]),
 ) -> Result<(Simulation, Report), ParamError> {
     let name = params.name.clone();
     let mut sim = match dt {
@@ -170,8 +170,8 @@ pub fn run(
             sim.first_step(protocol.first_leg);
             evoked = true;
         }
-        sim.step();
-        on_step(&sim);
+        let events = sim.step().to_vec();
+        on_step(&sim, &events);
     }
     let end = sim.time();
     let (fallen, fall_time_s, fall_reason) = match sim.status() {

@@ -7,7 +7,7 @@ const PSIS: [f64; 9] = [0.05, 0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40, 0.45];
 
 fn run(psi: f64, dt: Option<f64>) -> Report {
     let p = Protocol::constant(psi, 30.0);
-    experiment::run(ParamSet::named("tuned").unwrap(), dt, &p, |_| {})
+    experiment::run(ParamSet::named("tuned").unwrap(), dt, &p, |_, _| {})
         .unwrap()
         .1
 }
@@ -98,7 +98,7 @@ fn schedule_speeds(schedule: Vec<(f64, f64)>, ramp: f64, duration: f64) -> Vec<f
         psi_ramp_s: ramp,
         ..Protocol::constant(0.1, duration)
     };
-    let (_, r) = experiment::run(ParamSet::named("tuned").unwrap(), None, &p, |_| {}).unwrap();
+    let (_, r) = experiment::run(ParamSet::named("tuned").unwrap(), None, &p, |_, _| {}).unwrap();
     assert!(!r.fallen, "fell at {:?}", r.fall_time_s);
     let v: Vec<f64> = r
         .segments

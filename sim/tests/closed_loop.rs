@@ -117,7 +117,7 @@ fn short_walk_alternates() {
         warmup_s: 2.0,
         ..Protocol::constant(0.25, 8.0)
     };
-    let (_, r) = experiment::run(tuned(), None, &p, |_| {}).unwrap();
+    let (_, r) = experiment::run(tuned(), None, &p, |_, _| {}).unwrap();
     assert!(
         !r.fallen,
         "fell at {:?} ({:?})",
