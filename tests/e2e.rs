@@ -94,9 +94,34 @@ impl Drop for Server {
     }
 }
 
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn temp_dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("felis-e2e-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
 #[test]
 fn serve_drive_and_refuse_bad_input() {
-    let srv = Server::start(&["--rate", "max", "--psi", "0.1"]);
+    let rec_dir = temp_dir("api");
+    let srv = Server::start(&[
+        "--rate",
+        "max",
+        "--psi",
+        "0.1",
+        "--rerun-port",
+        "0",
+        "--recordings-dir",
+        rec_dir.to_str().unwrap(),
+    ]);
     assert_eq!(srv.get("/healthz")["ok"], true);
 
     // The default experiment starts walking by itself.
@@ -265,6 +290,43 @@ fn serve_drive_and_refuse_bad_input() {
         }
     }
 
+    // Record a few seconds through the API, stop, list, download, verify with rerun.
+    srv.ok("POST", "/api/recordings", json!({"name": "api-walk"}));
+    assert_eq!(srv.get("/api/state")["recording"], "api-walk");
+    let t = srv.get("/api/state")["t"].as_f64().unwrap();
+    srv.wait_sim(t + 2.0);
+    for (body, status) in [
+        (json!({"name": "api-walk"}), 422),
+        (json!({"name": "../escape"}), 422),
+        (json!({"name": "/abs/path"}), 422),
+        (json!({"name": "nul\u{0}byte"}), 422),
+        (json!({"name": "x".repeat(65)}), 422),
+        (json!({"name": ""}), 422),
+    ] {
+        let (code, v) = srv.call("POST", "/api/recordings", Some(&body.to_string()));
+        assert_eq!(code, status, "{body}: {v}");
+        assert_eq!(v["field"], "name", "{body}: {v}");
+    }
+    let (code, _) = srv.call("GET", "/api/recordings/api-walk", None);
+    assert_eq!(code, 409, "download while recording");
+    srv.ok("DELETE", "/api/recordings/current", json!({}));
+    let (code, v) = srv.call("DELETE", "/api/recordings/current", None);
+    assert_eq!((code, v["field"].as_str()), (422, Some("recording")), "{v}");
+    let list = srv.get("/api/recordings");
+    assert_eq!(list["recordings"][0]["name"], "api-walk", "{list}");
+    let resp = ureq::get(&format!("{}/api/recordings/api-walk", srv.base))
+        .call()
+        .unwrap();
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut resp.into_reader(), &mut bytes).unwrap();
+    let downloaded = rec_dir.join("downloaded.rrd");
+    std::fs::write(&downloaded, &bytes).unwrap();
+    verify(&downloaded);
+    for bad in ["..%2Fetc%2Fpasswd", "nosuch", "a.b"] {
+        let (code, v) = srv.call("GET", &format!("/api/recordings/{bad}"), None);
+        assert!((400..500).contains(&code), "{bad}: {code} {v}");
+    }
+
     // Reset to a named set restarts the run with it.
     srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
     assert!(srv.get("/api/state")["t"].as_f64().unwrap() < s["t"].as_f64().unwrap());
@@ -272,7 +334,7 @@ fn serve_drive_and_refuse_bad_input() {
 
 #[test]
 fn stream_carries_snapshots_and_gait_events() {
-    let srv = Server::start(&["--rate", "max"]);
+    let srv = Server::start(&["--rate", "max", "--rerun-port", "0"]);
     let resp = ureq::get(&format!("{}/api/stream", srv.base))
         .timeout(Duration::from_secs(20))
         .call()
@@ -365,4 +427,31 @@ fn headless_recordings_are_valid_and_reproducible() {
     ]);
     assert!(same, "two recordings of the same inputs differ: {text}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigterm_while_recording_leaves_a_valid_file() {
+    let dir = temp_dir("sigterm");
+    let port = free_port().to_string();
+    let mut srv = Server::start(&[
+        "--rate",
+        "2",
+        "--rerun-port",
+        &port,
+        "--record",
+        "killed",
+        "--recordings-dir",
+        dir.to_str().unwrap(),
+    ]);
+    // The live Rerun stream listens on loopback too.
+    std::net::TcpStream::connect(("127.0.0.1", port.parse::<u16>().unwrap()))
+        .expect("rerun gRPC port");
+    srv.wait_sim(2.0);
+    Command::new("kill")
+        .args(["-TERM", &srv.child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = srv.child.wait().unwrap();
+    assert!(status.success(), "felis serve exited with {status}");
+    verify(&dir.join("killed.rrd"));
 }

@@ -25,6 +25,7 @@ pub struct AppState {
     pub live: Live,
     /// The parameter set the simulation runs with (updated on reset).
     pub params: Arc<RwLock<ParamSet>>,
+    pub recordings_dir: std::path::PathBuf,
 }
 
 /// An API error: status, message, and the offending field if there is one.
@@ -328,6 +329,105 @@ pub fn parse_rate(v: &Value) -> Result<Rate, String> {
     }
 }
 
+/// A recording name: a plain file name stem, `[A-Za-z0-9_-]`, 1 to 64 characters.
+pub fn check_recording_name(name: &str) -> Result<(), String> {
+    let ok = (1..=64).contains(&name.len())
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(
+            "must be 1-64 characters of A-Z, a-z, 0-9, _ and - (a plain file name, no extension)"
+                .into(),
+        )
+    }
+}
+
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+struct RecordingReq {
+    /// Plain name; the file is `recordings/NAME.rrd`.
+    name: String,
+}
+
+#[utoipa::path(post, path = "/api/recordings", request_body = RecordingReq, responses((status = 200, body = Applied), (status = 422, body = ErrorBody)))]
+async fn start_recording(
+    State(st): State<AppState>,
+    Body(r): Body<RecordingReq>,
+) -> Result<Json<Value>, ApiError> {
+    check_recording_name(&r.name).map_err(|m| ApiError::invalid("name", m))?;
+    let path = st.recordings_dir.join(format!("{}.rrd", r.name));
+    send(&st, Command::StartRecording { name: r.name, path }).await
+}
+
+#[utoipa::path(delete, path = "/api/recordings/current", responses((status = 200, body = Applied), (status = 422, body = ErrorBody)))]
+async fn stop_recording(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+    send(&st, Command::StopRecording).await
+}
+
+#[utoipa::path(get, path = "/api/recordings", responses((status = 200, description = "the recordings: name, bytes, and whether in progress", body = Object)))]
+async fn list_recordings(State(st): State<AppState>) -> Json<Value> {
+    let current = st.live.snapshot.borrow().state.recording.clone();
+    let mut list = Vec::new();
+    if let Ok(dir) = std::fs::read_dir(&st.recordings_dir) {
+        for e in dir.flatten() {
+            let p = e.path();
+            if p.extension().is_some_and(|x| x == "rrd") {
+                let name = p
+                    .file_stem()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .to_string();
+                let bytes = e.metadata().map(|m| m.len()).unwrap_or(0);
+                let recording = current.as_deref() == Some(name.as_str());
+                list.push(json!({"name": name, "bytes": bytes, "recording": recording}));
+            }
+        }
+    }
+    list.sort_by(|a, b| a["name"].as_str().cmp(&b["name"].as_str()));
+    Json(json!({"recordings": list, "current": current}))
+}
+
+#[utoipa::path(get, path = "/api/recordings/{name}", params(("name" = String, Path, description = "recording name")), responses((status = 200, description = "the .rrd file", content_type = "application/octet-stream"), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+async fn get_recording(
+    State(st): State<AppState>,
+    axum::extract::Path(name): axum::extract::Path<String>,
+) -> Result<Response, ApiError> {
+    let name = name.strip_suffix(".rrd").unwrap_or(&name).to_string();
+    check_recording_name(&name).map_err(|m| ApiError::invalid("name", m))?;
+    if st.live.snapshot.borrow().state.recording.as_deref() == Some(name.as_str()) {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "still recording: stop it first",
+            Some("name"),
+        ));
+    }
+    let path = st.recordings_dir.join(format!("{name}.rrd"));
+    let bytes = tokio::fs::read(&path).await.map_err(|_| {
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            format!("no recording named `{name}`"),
+            Some("name"),
+        )
+    })?;
+    Ok((
+        [
+            (
+                axum::http::header::CONTENT_TYPE,
+                "application/octet-stream".to_string(),
+            ),
+            (
+                axum::http::header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"{name}.rrd\""),
+            ),
+        ],
+        bytes,
+    )
+        .into_response())
+}
+
 #[utoipa::path(get, path = "/api/state", responses((status = 200, description = "time, Psi, rate, paused, fallen, support x and speed, each leg's phase, synergies, contact, joint angles, activations", body = Object)))]
 async fn state(State(st): State<AppState>) -> Json<Value> {
     Json(serde_json::to_value(&st.live.snapshot.borrow().state).expect("serialises"))
@@ -397,6 +497,15 @@ pub fn router(st: AppState) -> Router {
         .route("/api/reset", post(reset))
         .route("/api/rate", put(put_rate))
         .route("/api/stream", get(stream))
+        .route(
+            "/api/recordings",
+            post(start_recording).get(list_recordings),
+        )
+        .route(
+            "/api/recordings/current",
+            axum::routing::delete(stop_recording),
+        )
+        .route("/api/recordings/{name}", get(get_recording))
         .route("/api/limits", get(limits))
         .route("/api/openapi.json", get(|| async { Json(openapi()) }))
         .fallback(not_found)

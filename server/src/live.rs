@@ -13,6 +13,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
+use crate::rerun_log::{self, Logger};
+
 /// Simulated seconds per wall second.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Rate {
@@ -54,6 +56,12 @@ pub enum Command {
     Resume,
     Reset(Option<Box<ParamSet>>),
     SetRate(Rate),
+    /// Start recording to an `.rrd` file (`name` is its validated plain name).
+    StartRecording {
+        name: String,
+        path: std::path::PathBuf,
+    },
+    StopRecording,
 }
 
 /// What a command answers: the step at which it applied, or why it was refused.
@@ -81,6 +89,8 @@ pub struct State {
     pub psi: f64,
     pub rate: Rate,
     pub paused: bool,
+    /// The name of the recording in progress.
+    pub recording: Option<String>,
     pub fallen: bool,
     pub status: Status,
     pub support_x: f64,
@@ -124,6 +134,8 @@ pub struct Snapshot {
 /// The handle the HTTP side holds.
 #[derive(Clone)]
 pub struct Live {
+    /// Set to stop the loop (it closes any recording first).
+    pub stop: Arc<std::sync::atomic::AtomicBool>,
     commands: mpsc::Sender<(Command, oneshot::Sender<Reply>)>,
     pub snapshot: watch::Receiver<Arc<Snapshot>>,
     /// Subscribe for gait and fall events.
@@ -150,6 +162,11 @@ pub struct Options {
     pub rate: Rate,
     /// Evoke the first step (left leg) after this much simulated standing.
     pub auto_start_s: Option<f64>,
+    /// Serve the live Rerun stream on 127.0.0.1 at this port.
+    pub rerun_port: Option<u16>,
+    /// Record from the start to this file (name, path).
+    pub record: Option<(String, std::path::PathBuf)>,
+    pub trace_hz: f64,
 }
 
 const RECENT: usize = 8;
@@ -174,7 +191,7 @@ fn leg_state(o: &felis_sim::Observation, l: usize) -> LegState {
     }
 }
 
-fn snapshot(sim: &Simulation, rate: Rate, paused: bool) -> Snapshot {
+fn snapshot(sim: &Simulation, rate: Rate, paused: bool, recording: Option<String>) -> Snapshot {
     let o = sim.observe();
     let g = sim.gait();
     let f = experiment::figures(sim, METRICS_SINCE_S.min(sim.time()), sim.time());
@@ -195,6 +212,7 @@ fn snapshot(sim: &Simulation, rate: Rate, paused: bool) -> Snapshot {
             psi: o.psi,
             rate,
             paused,
+            recording,
             fallen: sim.fallen(),
             status: o.status,
             support_x: o.support.x,
@@ -222,22 +240,79 @@ fn snapshot(sim: &Simulation, rate: Rate, paused: bool) -> Snapshot {
     }
 }
 
-/// Start the loop on its own thread.
-pub fn spawn(opts: Options) -> Result<Live, felis_sim::ParamError> {
-    let sim = new_sim(&opts.params, opts.psi)?;
+/// Start the loop on its own thread. Join the handle after dropping every [`Live`] so
+/// that recordings are flushed and closed before the process ends.
+pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>)> {
+    let sim = new_sim(&opts.params, opts.psi).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let live_log = match opts.rerun_port {
+        None => None,
+        Some(port) => {
+            let rec = rerun::RecordingStreamBuilder::new("felis").serve_grpc_opts(
+                "127.0.0.1",
+                port,
+                rerun::ServerOptions::default(),
+            )?;
+            Some(Logger::new(rec, &sim, opts.trace_hz)?)
+        }
+    };
+    let file_log = match &opts.record {
+        None => None,
+        Some((name, path)) => Some(
+            open_recording(name, path, &sim, opts.trace_hz).map_err(|e| anyhow::anyhow!("{e}"))?,
+        ),
+    };
     let (cmd_tx, cmd_rx) = mpsc::channel(64);
-    let (snap_tx, snap_rx) = watch::channel(Arc::new(snapshot(&sim, opts.rate, false)));
+    let recording = opts.record.as_ref().map(|(n, _)| n.clone());
+    let (snap_tx, snap_rx) = watch::channel(Arc::new(snapshot(&sim, opts.rate, false, recording)));
     let (ev_tx, _) = broadcast::channel(1024);
     let events = ev_tx.clone();
-    std::thread::Builder::new()
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop_flag = stop.clone();
+    let handle = std::thread::Builder::new()
         .name("felis-sim".into())
-        .spawn(move || run(sim, opts, cmd_rx, snap_tx, ev_tx))
-        .expect("spawn the simulation thread");
-    Ok(Live {
-        commands: cmd_tx,
-        snapshot: snap_rx,
-        events,
-    })
+        .spawn(move || {
+            run(
+                sim, opts, live_log, file_log, cmd_rx, snap_tx, ev_tx, stop_flag,
+            )
+        })?;
+    Ok((
+        Live {
+            stop,
+            commands: cmd_tx,
+            snapshot: snap_rx,
+            events,
+        },
+        handle,
+    ))
+}
+
+/// An open recording: its name and its logger.
+type Recording = (String, Logger);
+
+fn open_recording(
+    name: &str,
+    path: &std::path::Path,
+    sim: &Simulation,
+    trace_hz: f64,
+) -> Result<Recording, InputError> {
+    let fail = |e: &dyn std::fmt::Display| InputError {
+        field: "name",
+        message: format!("cannot record to {}: {e}", path.display()),
+    };
+    if path.exists() {
+        return Err(InputError {
+            field: "name",
+            message: format!("a recording named `{name}` exists already"),
+        });
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| fail(&e))?;
+    }
+    // Probe writability first: rerun's file sink reports I/O errors only on its own thread.
+    std::fs::File::create(path).map_err(|e| fail(&e))?;
+    let rec = rerun_log::file_stream(path, &format!("felis-live-{name}")).map_err(|e| fail(&e))?;
+    let logger = Logger::new(rec, sim, trace_hz).map_err(|e| fail(&e))?;
+    Ok((name.to_string(), logger))
 }
 
 fn new_sim(params: &ParamSet, psi: f64) -> Result<Simulation, felis_sim::ParamError> {
@@ -251,6 +326,9 @@ fn new_sim(params: &ParamSet, psi: f64) -> Result<Simulation, felis_sim::ParamEr
 
 struct Loop {
     sim: Simulation,
+    trace_hz: f64,
+    live_log: Option<Logger>,
+    file_log: Option<Recording>,
     params: ParamSet,
     rate: Rate,
     paused: bool,
@@ -295,8 +373,31 @@ impl Loop {
                 self.rate = rate;
                 self.reanchor();
             }
+            Command::StartRecording { name, path } => {
+                if let Some((current, _)) = &self.file_log {
+                    return Err(InputError {
+                        field: "name",
+                        message: format!("already recording `{current}`; stop it first"),
+                    });
+                }
+                self.file_log = Some(open_recording(&name, &path, &self.sim, self.trace_hz)?);
+            }
+            Command::StopRecording => {
+                let Some((_, logger)) = self.file_log.take() else {
+                    return Err(InputError {
+                        field: "recording",
+                        message: "no recording in progress".into(),
+                    });
+                };
+                // Flushed, then closed (footer written) when the stream drops.
+                logger.flush();
+            }
         }
         Ok(step)
+    }
+
+    fn recording(&self) -> Option<String> {
+        self.file_log.as_ref().map(|(n, _)| n.clone())
     }
 
     fn reanchor(&mut self) {
@@ -325,12 +426,18 @@ impl Loop {
 fn run(
     sim: Simulation,
     opts: Options,
+    live_log: Option<Logger>,
+    file_log: Option<Recording>,
     mut commands: mpsc::Receiver<(Command, oneshot::Sender<Reply>)>,
     snapshots: watch::Sender<Arc<Snapshot>>,
     events: broadcast::Sender<Event>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
 ) {
     let mut lp = Loop {
         sim,
+        trace_hz: opts.trace_hz,
+        live_log,
+        file_log,
         params: opts.params,
         rate: opts.rate,
         paused: false,
@@ -340,6 +447,12 @@ fn run(
     };
     let mut last_publish = Instant::now();
     loop {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            if let Some((_, logger)) = lp.file_log.take() {
+                logger.flush();
+            }
+            return;
+        }
         loop {
             match commands.try_recv() {
                 Ok((cmd, reply)) => {
@@ -347,7 +460,12 @@ fn run(
                     // Publish before replying, so a client that reads the state after
                     // its command's reply sees the command's effect.
                     if snapshots
-                        .send(Arc::new(snapshot(&lp.sim, lp.rate, lp.paused)))
+                        .send(Arc::new(snapshot(
+                            &lp.sim,
+                            lp.rate,
+                            lp.paused,
+                            lp.recording(),
+                        )))
                         .is_err()
                     {
                         return;
@@ -356,7 +474,10 @@ fn run(
                     let _ = reply.send(r);
                 }
                 Err(mpsc::error::TryRecvError::Empty) => break,
-                Err(mpsc::error::TryRecvError::Disconnected) => return,
+                Err(mpsc::error::TryRecvError::Disconnected) => {
+                    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                    break;
+                }
             }
         }
         let n = lp.due();
@@ -367,15 +488,31 @@ fn run(
                     lp.evoked = true;
                 }
             }
-            for e in lp.sim.step() {
+            let evs = lp.sim.step();
+            for e in evs {
                 // No subscribers is fine.
                 let _ = events.send(*e);
+            }
+            if lp.live_log.is_some() || lp.file_log.is_some() {
+                let evs = evs.to_vec();
+                for logger in lp
+                    .live_log
+                    .iter_mut()
+                    .chain(lp.file_log.iter_mut().map(|(_, l)| l))
+                {
+                    logger.log(&lp.sim, &evs);
+                }
             }
         }
         // Commands published already; otherwise only new steps change the state.
         if n > 0 && last_publish.elapsed() >= PUBLISH_EVERY {
             if snapshots
-                .send(Arc::new(snapshot(&lp.sim, lp.rate, lp.paused)))
+                .send(Arc::new(snapshot(
+                    &lp.sim,
+                    lp.rate,
+                    lp.paused,
+                    lp.recording(),
+                )))
                 .is_err()
             {
                 return;

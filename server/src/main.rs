@@ -133,6 +133,19 @@ struct ServeArgs {
     /// Do not evoke the first step (POST /api/first-step does it).
     #[arg(long)]
     no_auto_start: bool,
+    /// Record from the start to this `.rrd` file (in the recordings folder).
+    #[arg(long)]
+    record: Option<String>,
+    /// Port of the live Rerun gRPC stream on 127.0.0.1 (`rerun --connect
+    /// rerun+http://127.0.0.1:PORT/proxy`); 0 = none.
+    #[arg(long, default_value_t = 9876)]
+    rerun_port: u16,
+    /// Folder of the recordings made through the API.
+    #[arg(long, default_value = "recordings")]
+    recordings_dir: std::path::PathBuf,
+    /// Rate of the neuron and muscle traces (Hz of simulated time).
+    #[arg(long, default_value_t = rerun_log::DEFAULT_TRACE_HZ)]
+    trace_hz: f64,
 }
 
 #[derive(Args)]
@@ -356,33 +369,62 @@ fn serve(a: ServeArgs) -> Result<()> {
     }
     let rate = api::parse_rate(&serde_json::Value::String(a.rate.clone()))
         .map_err(|e| anyhow::anyhow!("--rate: {e}"))?;
-    let live = live::spawn(live::Options {
+    let record = match &a.record {
+        None => None,
+        Some(file) => {
+            let name = file.strip_suffix(".rrd").unwrap_or(file);
+            api::check_recording_name(name).map_err(|e| anyhow::anyhow!("--record: {e}"))?;
+            Some((
+                name.to_string(),
+                a.recordings_dir.join(format!("{name}.rrd")),
+            ))
+        }
+    };
+    let (live, sim_thread) = live::spawn(live::Options {
         params: params.clone(),
         psi: a.psi,
         rate,
         auto_start_s: (!a.no_auto_start).then_some(AUTO_START_S),
-    })
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
+        rerun_port: (a.rerun_port != 0).then_some(a.rerun_port),
+        record,
+        trace_hz: a.trace_hz,
+    })?;
+    if a.rerun_port != 0 {
+        eprintln!(
+            "felis: rerun stream on rerun+http://127.0.0.1:{}/proxy",
+            a.rerun_port
+        );
+    }
+    let stop = live.stop.clone();
     let app = api::router(api::AppState {
         live,
         params: std::sync::Arc::new(std::sync::RwLock::new(params)),
+        recordings_dir: a.recordings_dir.clone(),
     });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
-    rt.block_on(async move {
+    let served = rt.block_on(async move {
         let listener = tokio::net::TcpListener::bind(&a.bind)
             .await
             .with_context(|| format!("binding {}", a.bind))?;
         // Scripts and tests read the actual address (the port may be 0 = ephemeral).
         println!("felis: listening on http://{}", listener.local_addr()?);
+        use std::io::Write;
+        let _ = std::io::stdout().flush();
         axum::serve(listener, app)
             .with_graceful_shutdown(shutdown_signal())
             .await?;
-        eprintln!("felis: shut down");
-        Ok(())
-    })
+        anyhow::Ok(())
+    });
+    // Stop the loop (it closes any recording), whatever connections are still open.
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = sim_thread.join();
+    rt.shutdown_timeout(std::time::Duration::from_secs(1));
+    served?;
+    eprintln!("felis: shut down");
+    Ok(())
 }
 
 async fn shutdown_signal() {
