@@ -268,13 +268,27 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
     let events = ev_tx.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop_flag = stop.clone();
+    let lp = Loop {
+        sim,
+        trace_hz: opts.trace_hz,
+        live_log,
+        file_log,
+        params: opts.params,
+        rate: opts.rate,
+        paused: false,
+        auto_start_s: opts.auto_start_s,
+        evoked: false,
+        anchor: (Instant::now(), 0.0),
+    };
+    let ch = Channels {
+        commands: cmd_rx,
+        snapshots: snap_tx,
+        events: ev_tx,
+        stop: stop_flag,
+    };
     let handle = std::thread::Builder::new()
         .name("felis-sim".into())
-        .spawn(move || {
-            run(
-                sim, opts, live_log, file_log, cmd_rx, snap_tx, ev_tx, stop_flag,
-            )
-        })?;
+        .spawn(move || run(lp, ch))?;
     Ok((
         Live {
             stop,
@@ -423,28 +437,21 @@ impl Loop {
     }
 }
 
-fn run(
-    sim: Simulation,
-    opts: Options,
-    live_log: Option<Logger>,
-    file_log: Option<Recording>,
-    mut commands: mpsc::Receiver<(Command, oneshot::Sender<Reply>)>,
+/// The loop's ends of the channels.
+struct Channels {
+    commands: mpsc::Receiver<(Command, oneshot::Sender<Reply>)>,
     snapshots: watch::Sender<Arc<Snapshot>>,
     events: broadcast::Sender<Event>,
     stop: Arc<std::sync::atomic::AtomicBool>,
-) {
-    let mut lp = Loop {
-        sim,
-        trace_hz: opts.trace_hz,
-        live_log,
-        file_log,
-        params: opts.params,
-        rate: opts.rate,
-        paused: false,
-        auto_start_s: opts.auto_start_s,
-        evoked: false,
-        anchor: (Instant::now(), 0.0),
-    };
+}
+
+fn run(mut lp: Loop, ch: Channels) {
+    let Channels {
+        mut commands,
+        snapshots,
+        events,
+        stop,
+    } = ch;
     let mut last_publish = Instant::now();
     loop {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
