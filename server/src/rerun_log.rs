@@ -22,6 +22,15 @@ fn rgb(c: [u8; 3]) -> Color {
     Color::from_rgb(c[0], c[1], c[2])
 }
 const LEGS: [&str; 2] = ["left", "right"];
+/// Per-step gait figures, one point per completed step.
+const GAIT_SERIES: [&str; 6] = [
+    "stance (s)",
+    "swing (s)",
+    "period (s)",
+    "duty",
+    "AEP (m)",
+    "PEP (m)",
+];
 
 pub struct Logger {
     rec: RecordingStream,
@@ -76,6 +85,13 @@ impl Logger {
                 styled(&rec, &format!("{leg}/muscles/{what}"), &m)?;
             }
         }
+        let gait: Vec<String> = GAIT_SERIES.iter().map(|s| s.to_string()).collect();
+        for leg in LEGS {
+            rec.log_static(
+                format!("{leg}/gait"),
+                &rerun::SeriesPoints::new().with_names(gait.iter().map(String::as_str)),
+            )?;
+        }
         styled(&rec, "drive/psi", &["Psi".to_string()])?;
         styled(&rec, "drive/speed", &["support speed (m/s)".to_string()])?;
         blueprint().send(
@@ -103,6 +119,23 @@ impl Logger {
             let (te, text) = describe(e);
             self.rec.set_duration_secs(TIMELINE, te);
             let _ = self.rec.log("events", &rerun::TextLog::new(text));
+            // A touch-down completes a step: log its figures.
+            if let Event::TouchDown { leg, .. } = e {
+                if let Some(step) = sim
+                    .gait()
+                    .steps(leg.index())
+                    .last()
+                    .filter(|s| s.t_start + s.figures.period_s >= te - 1e-9)
+                {
+                    let f = &step.figures;
+                    let _ = self.rec.log(
+                        format!("{}/gait", leg.name()),
+                        &rerun::Scalars::new([
+                            f.stance_s, f.swing_s, f.period_s, f.duty, f.aep_m, f.pep_m,
+                        ]),
+                    );
+                }
+            }
         }
         let figure = t + 1e-9 >= self.next_figure;
         let trace = t + 1e-9 >= self.next_trace;
