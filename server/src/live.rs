@@ -361,12 +361,18 @@ impl Loop {
                 self.sim.first_step(leg);
                 self.evoked = true;
             }
-            Command::Impulse { body, impulse } => self.sim.impulse(&body, impulse)?,
+            Command::Impulse { body, impulse } => {
+                self.sim.impulse(&body, impulse)?;
+                self.each_logger(|l, sim| l.log_perturbation(sim, &body, impulse, None));
+            }
             Command::Force {
                 body,
                 force,
                 duration_s,
-            } => self.sim.force(&body, force, duration_s)?,
+            } => {
+                self.sim.force(&body, force, duration_s)?;
+                self.each_logger(|l, sim| l.log_perturbation(sim, &body, force, Some(duration_s)));
+            }
             Command::Pause => self.paused = true,
             Command::Resume => {
                 self.paused = false;
@@ -408,6 +414,18 @@ impl Loop {
             }
         }
         Ok(step)
+    }
+
+    /// Run `f` on each active Rerun logger (live stream, recording file).
+    fn each_logger(&mut self, mut f: impl FnMut(&mut Logger, &Simulation)) {
+        let sim = &self.sim;
+        for logger in self
+            .live_log
+            .iter_mut()
+            .chain(self.file_log.iter_mut().map(|(_, l)| l))
+        {
+            f(logger, sim);
+        }
     }
 
     fn recording(&self) -> Option<String> {

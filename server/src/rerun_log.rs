@@ -40,7 +40,15 @@ pub struct Logger {
     next_trace: f64,
     /// Indices of each leg's 14 NPG neurons in the observation's neuron vector.
     npg: [Vec<usize>; 2],
+    /// When to clear the perturbation arrow (simulated s).
+    clear_arrow_at: Option<f64>,
 }
+
+/// Arrow lengths: metres per newton-second (impulses) and per newton (forces).
+const ARROW_M_PER_NS: f64 = 0.1;
+const ARROW_M_PER_N: f64 = 0.004;
+/// How long an impulse's arrow stays (simulated s).
+const IMPULSE_ARROW_S: f64 = 0.2;
 
 fn styled(rec: &RecordingStream, path: &str, names: &[String]) -> rerun::RecordingStreamResult<()> {
     rec.log_static(
@@ -108,12 +116,51 @@ impl Logger {
             next_figure: 0.0,
             next_trace: 0.0,
             npg,
+            clear_arrow_at: None,
         })
+    }
+
+    /// Show a perturbation as an arrow at the body's push point: an impulse (N s) for a
+    /// moment, or a force (N) for its duration.
+    pub fn log_perturbation(
+        &mut self,
+        sim: &Simulation,
+        body: &str,
+        v: [f64; 2],
+        force_duration_s: Option<f64>,
+    ) {
+        let Some(at) = sim.push_point(body) else {
+            return;
+        };
+        let scale = if force_duration_s.is_some() {
+            ARROW_M_PER_N
+        } else {
+            ARROW_M_PER_NS
+        };
+        let t = sim.time();
+        self.rec.set_duration_secs(TIMELINE, t);
+        let _ = self.rec.log(
+            "figure/perturbation",
+            &rerun::Arrows2D::from_vectors([[(v[0] * scale) as f32, (v[1] * scale) as f32]])
+                .with_origins([[at[0] as f32, at[1] as f32]])
+                .with_labels([body.to_string()])
+                .with_colors([rgb([0xff, 0x7f, 0x0e])]),
+        );
+        let _ = self.rec.log(
+            "events",
+            &rerun::TextLog::new(format!("perturbation on {body}: {v:?}")),
+        );
+        self.clear_arrow_at = Some(t + force_duration_s.unwrap_or(IMPULSE_ARROW_S));
     }
 
     /// Log after a step: the step's events, and the figure and traces when due.
     pub fn log(&mut self, sim: &Simulation, events: &[Event]) {
         let t = sim.time();
+        if self.clear_arrow_at.is_some_and(|c| t >= c) {
+            self.clear_arrow_at = None;
+            self.rec.set_duration_secs(TIMELINE, t);
+            let _ = self.rec.log("figure/perturbation", &rerun::Clear::flat());
+        }
         // Logging never stops the simulation: a failed log is dropped.
         for e in events {
             let (te, text) = describe(e);

@@ -327,6 +327,11 @@ impl Simulation {
         Ok(())
     }
 
+    /// Where a push on a named body acts (world, m), or None for an unknown body.
+    pub fn push_point(&self, body: &str) -> Option<[f64; 2]> {
+        self.body.push_point(body).map(|(_, p)| [p.x, p.y])
+    }
+
     fn check_body(&self, body: &str) -> Result<(), InputError> {
         self.body.push_point(body).map(|_| ()).ok_or_else(|| {
             bad(
