@@ -455,3 +455,70 @@ fn sigterm_while_recording_leaves_a_valid_file() {
     assert!(status.success(), "felis serve exited with {status}");
     verify(&dir.join("killed.rrd"));
 }
+
+#[test]
+fn recording_reads_back_with_the_dataframe_query() {
+    use rerun::dataframe::{
+        ChunkStoreConfig, EntityPath, QueryEngine, QueryExpression, StoreKind, ViewContentsSelector,
+    };
+    let dir = temp_dir("dataframe");
+    let path = dir.join("walk.rrd");
+    let st = Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args([
+            "record",
+            "--psi",
+            "0.3",
+            "--duration",
+            "2",
+            "--out",
+            path.to_str().unwrap(),
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, &path).unwrap();
+    let (_, engine) = engines
+        .iter()
+        .find(|(id, _)| id.kind() == StoreKind::Recording)
+        .expect("a recording store");
+    let filter = "/**".parse().unwrap();
+    let paths: Vec<String> = engine
+        .iter_entity_paths_sorted(&filter)
+        .map(|p| p.to_string())
+        .collect();
+    for expected in [
+        "/figure/left",
+        "/figure/right",
+        "/figure/trunk",
+        "/left/npg",
+        "/right/muscles/activation",
+        "/left/muscles/force",
+        "/left/synergies",
+        "/left/gait",
+        "/drive/psi",
+        "/drive/speed",
+        "/events",
+    ] {
+        assert!(
+            paths.iter().any(|p| p == expected),
+            "{expected} missing from {paths:?}"
+        );
+    }
+    let rows = |entity: &str| {
+        let mut contents = std::collections::BTreeMap::new();
+        contents.insert(EntityPath::parse_forgiving(entity), None);
+        engine
+            .query(QueryExpression {
+                view_contents: Some(ViewContentsSelector(contents)),
+                filtered_index: Some("sim_time".into()),
+                ..Default::default()
+            })
+            .num_rows()
+    };
+    // 2 s of simulated time: traces at 200 Hz, the stick figure at 60 Hz.
+    let traces = rows("/left/muscles/activation");
+    assert!((399..=402).contains(&traces), "{traces} activation rows");
+    let figure = rows("/figure/left");
+    assert!((119..=122).contains(&figure), "{figure} stick-figure rows");
+    let _ = std::fs::remove_dir_all(&dir);
+}
