@@ -396,25 +396,29 @@ fn verify(path: &std::path::Path) {
     );
 }
 
+/// `felis record` of 2 s at Psi 0.3.
+fn felis_record(path: &std::path::Path) {
+    let st = Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args([
+            "record",
+            "--psi",
+            "0.3",
+            "--duration",
+            "2",
+            "--out",
+            path.to_str().unwrap(),
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success(), "felis record failed");
+}
+
 #[test]
 fn headless_recordings_are_valid_and_reproducible() {
-    let dir = std::env::temp_dir().join(format!("felis-e2e-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = temp_dir("record");
     let paths = [dir.join("a.rrd"), dir.join("b.rrd")];
     for p in &paths {
-        let st = Command::new(env!("CARGO_BIN_EXE_felis"))
-            .args([
-                "record",
-                "--psi",
-                "0.3",
-                "--duration",
-                "2",
-                "--out",
-                p.to_str().unwrap(),
-            ])
-            .status()
-            .unwrap();
-        assert!(st.success());
+        felis_record(p);
         verify(p);
     }
     // Unordered: the Rerun data model is unordered (static chunks may flush in any order).
@@ -463,19 +467,7 @@ fn recording_reads_back_with_the_dataframe_query() {
     };
     let dir = temp_dir("dataframe");
     let path = dir.join("walk.rrd");
-    let st = Command::new(env!("CARGO_BIN_EXE_felis"))
-        .args([
-            "record",
-            "--psi",
-            "0.3",
-            "--duration",
-            "2",
-            "--out",
-            path.to_str().unwrap(),
-        ])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    felis_record(&path);
     let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, &path).unwrap();
     let (_, engine) = engines
         .iter()

@@ -428,6 +428,12 @@ impl Loop {
         }
     }
 
+    /// Publish the current snapshot; false once nobody can read it any more.
+    fn publish(&self, snapshots: &watch::Sender<Arc<Snapshot>>) -> bool {
+        let snap = snapshot(&self.sim, self.rate, self.paused, self.recording());
+        snapshots.send(Arc::new(snap)).is_ok()
+    }
+
     fn recording(&self) -> Option<String> {
         self.file_log.as_ref().map(|(n, _)| n.clone())
     }
@@ -484,15 +490,7 @@ fn run(mut lp: Loop, ch: Channels) {
                     let r = lp.apply(cmd);
                     // Publish before replying, so a client that reads the state after
                     // its command's reply sees the command's effect.
-                    if snapshots
-                        .send(Arc::new(snapshot(
-                            &lp.sim,
-                            lp.rate,
-                            lp.paused,
-                            lp.recording(),
-                        )))
-                        .is_err()
-                    {
+                    if !lp.publish(&snapshots) {
                         return;
                     }
                     // The client may have gone away; the command applied anyway.
@@ -520,26 +518,12 @@ fn run(mut lp: Loop, ch: Channels) {
             }
             if lp.live_log.is_some() || lp.file_log.is_some() {
                 let evs = evs.to_vec();
-                for logger in lp
-                    .live_log
-                    .iter_mut()
-                    .chain(lp.file_log.iter_mut().map(|(_, l)| l))
-                {
-                    logger.log(&lp.sim, &evs);
-                }
+                lp.each_logger(|l, sim| l.log(sim, &evs));
             }
         }
         // Commands published already; otherwise only new steps change the state.
         if n > 0 && last_publish.elapsed() >= PUBLISH_EVERY {
-            if snapshots
-                .send(Arc::new(snapshot(
-                    &lp.sim,
-                    lp.rate,
-                    lp.paused,
-                    lp.recording(),
-                )))
-                .is_err()
-            {
+            if !lp.publish(&snapshots) {
                 return;
             }
             last_publish = Instant::now();

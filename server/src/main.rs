@@ -159,6 +159,11 @@ struct SweepArgs {
 
 #[derive(Args)]
 struct BenchArgs {
+    /// Benchmark the live loop instead: pacing at rate 1 with Rerun streaming and
+    /// recording on (for --duration wall seconds), rate-max throughput with and without
+    /// logging, and command latency.
+    #[arg(long)]
+    live: bool,
     #[arg(long, default_value_t = 0.25)]
     psi: f64,
     #[arg(long, default_value_t = 30.0)]
@@ -261,6 +266,84 @@ fn record(a: RecordArgs) -> Result<()> {
     if a.run.common.json {
         println!("{}", serde_json::to_string_pretty(&t)?);
     }
+    Ok(())
+}
+
+/// The live loop's figures: see `felis bench --live`.
+fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("felis-bench-{}", std::process::id()));
+    let free_port = || -> Result<u16> {
+        Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port())
+    };
+    let start = |rate: live::Rate,
+                 logging: bool,
+                 tag: &str|
+     -> Result<(live::Live, std::thread::JoinHandle<()>)> {
+        live::spawn(live::Options {
+            params: params.clone(),
+            psi,
+            rate,
+            auto_start_s: Some(AUTO_START_S),
+            rerun_port: if logging { Some(free_port()?) } else { None },
+            record: logging.then(|| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
+            trace_hz: rerun_log::DEFAULT_TRACE_HZ,
+        })
+    };
+    let sim_t = |l: &live::Live| l.snapshot.borrow().state.t;
+    let stop = |l: live::Live, h: std::thread::JoinHandle<()>| {
+        l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        drop(l);
+        let _ = h.join();
+    };
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    // 1. Pacing at rate 1, streaming and recording.
+    eprintln!("live bench: {pace_s} s at rate 1 with Rerun streaming and recording...");
+    let (l, h) = start(live::Rate::Factor(1.0), true, "paced")?;
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let (w0, t0) = (Instant::now(), sim_t(&l));
+    // Command latency meanwhile: send to reply, one command every 50 ms.
+    let mut lat = Vec::new();
+    while w0.elapsed().as_secs_f64() < pace_s {
+        let c = Instant::now();
+        rt.block_on(l.send(live::Command::SetPsi { psi, ramp_s: 0.0 }))
+            .map_err(|e| anyhow::anyhow!(e))?
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        lat.push(c.elapsed().as_secs_f64() * 1e3);
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(&l) - t0);
+    stop(l, h);
+    lat.sort_by(f64::total_cmp);
+    let pct = |q: f64| lat[((lat.len() - 1) as f64 * q).round() as usize];
+    // 2. Throughput at rate max, without and with logging.
+    let mut rtf = |logging: bool| -> Result<f64> {
+        let (l, h) = start(live::Rate::Max, logging, "max")?;
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let (w0, t0) = (Instant::now(), sim_t(&l));
+        std::thread::sleep(std::time::Duration::from_secs(10));
+        let r = (sim_t(&l) - t0) / w0.elapsed().as_secs_f64();
+        stop(l, h);
+        Ok(r)
+    };
+    let max_plain = rtf(false)?;
+    let max_logged = rtf(true)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "live loop (in-process, no HTTP)",
+            "rate1_with_streaming_and_recording": {
+                "wall_s": wall, "sim_s": sim, "sim_over_wall": sim / wall,
+                "error_percent": 100.0 * (sim / wall - 1.0),
+            },
+            "command_latency_ms": {"n": lat.len(), "p50": pct(0.5), "p99": pct(0.99), "max": lat[lat.len() - 1]},
+            "rate_max_realtime_factor": {"no_logging": max_plain, "streaming_and_recording": max_logged},
+        })
+    );
     Ok(())
 }
 
@@ -487,6 +570,7 @@ fn main() -> Result<()> {
                 print_table(&runs);
             }
         }
+        Cmd::Bench(a) if a.live => bench_live(&load_params(&a.params)?, a.psi, a.duration)?,
         Cmd::Bench(a) => {
             let params = load_params(&a.params)?;
             let p = Protocol::constant(a.psi, a.duration);
