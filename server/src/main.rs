@@ -320,7 +320,7 @@ fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     lat.sort_by(f64::total_cmp);
     let pct = |q: f64| lat[((lat.len() - 1) as f64 * q).round() as usize];
     // 2. Throughput at rate max, without and with logging.
-    let mut rtf = |logging: bool| -> Result<f64> {
+    let rtf = |logging: bool| -> Result<f64> {
         let (l, h) = start(live::Rate::Max, logging, "max")?;
         std::thread::sleep(std::time::Duration::from_millis(300));
         let (w0, t0) = (Instant::now(), sim_t(&l));
