@@ -297,25 +297,51 @@ fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
         drop(l);
         let _ = h.join();
     };
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
-    // 1. Pacing at rate 1, streaming and recording.
+    // 1. Pacing at rate 1, streaming and recording, with the HTTP API on loopback.
     eprintln!("live bench: {pace_s} s at rate 1 with Rerun streaming and recording...");
     let (l, h) = start(live::Rate::Factor(1.0), true, "paced")?;
+    let app = api::router(api::AppState {
+        live: l.clone(),
+        params: std::sync::Arc::new(std::sync::RwLock::new(params.clone())),
+        recordings_dir: dir.clone(),
+    });
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    let addr = listener.local_addr()?;
+    listener.set_nonblocking(true)?;
+    let server_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    server_rt.spawn(async move {
+        if let Ok(l) = tokio::net::TcpListener::from_std(listener) {
+            let _ = axum::serve(l, app).await;
+        }
+    });
     std::thread::sleep(std::time::Duration::from_millis(500));
     let (w0, t0) = (Instant::now(), sim_t(&l));
-    // Command latency meanwhile: send to reply, one command every 50 ms.
+    // Command latency meanwhile: an HTTP PUT /api/psi until its response (which comes
+    // once the command has applied at a step boundary), one every 50 ms.
+    let body = format!("{{\"psi\": {psi}}}");
+    let request = format!(
+        "PUT /api/psi HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
     let mut lat = Vec::new();
     while w0.elapsed().as_secs_f64() < pace_s {
+        use std::io::{Read, Write};
         let c = Instant::now();
-        rt.block_on(l.send(live::Command::SetPsi { psi, ramp_s: 0.0 }))
-            .map_err(|e| anyhow::anyhow!(e))?
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut conn = std::net::TcpStream::connect(addr)?;
+        conn.write_all(request.as_bytes())?;
+        let mut response = String::new();
+        conn.read_to_string(&mut response)?;
         lat.push(c.elapsed().as_secs_f64() * 1e3);
+        if !response.starts_with("HTTP/1.1 200") {
+            bail!("PUT /api/psi failed: {response}");
+        }
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(&l) - t0);
+    server_rt.shutdown_timeout(std::time::Duration::from_secs(1));
     stop(l, h);
     lat.sort_by(f64::total_cmp);
     let pct = |q: f64| lat[((lat.len() - 1) as f64 * q).round() as usize];
@@ -335,12 +361,12 @@ fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     println!(
         "{}",
         serde_json::json!({
-            "bench": "live loop (in-process, no HTTP)",
+            "bench": "live loop; latency: HTTP PUT /api/psi on loopback, request to response (applied at a step boundary)",
             "rate1_with_streaming_and_recording": {
                 "wall_s": wall, "sim_s": sim, "sim_over_wall": sim / wall,
                 "error_percent": 100.0 * (sim / wall - 1.0),
             },
-            "command_latency_ms": {"n": lat.len(), "p50": pct(0.5), "p99": pct(0.99), "max": lat[lat.len() - 1]},
+            "http_command_latency_ms": {"n": lat.len(), "p50": pct(0.5), "p99": pct(0.99), "max": lat[lat.len() - 1]},
             "rate_max_realtime_factor": {"no_logging": max_plain, "streaming_and_recording": max_logged},
         })
     );
