@@ -3,10 +3,10 @@
 //! reproducible from its command log), publishes the latest snapshot (watch) and
 //! broadcasts events.
 
-use felis_sim::experiment;
+use felis_sim::experiment::{self, Legs};
 use felis_sim::sim::InputError;
 use felis_sim::{
-    Event, Leg, LegSummary, ParamSet, Phase, Simulation, Status, StepFigures, MUSCLES, SYNERGIES,
+    Event, Leg, LegSummary, ParamSet, Phase, Simulation, Status, Step, MUSCLES, SYNERGIES,
 };
 use serde::Serialize;
 use std::sync::Arc;
@@ -99,12 +99,6 @@ pub struct State {
     pub legs: Legs<LegState>,
 }
 
-#[derive(Debug, Clone, Serialize)]
-pub struct Legs<T> {
-    pub left: T,
-    pub right: T,
-}
-
 /// Gait metrics so far, as `GET /api/metrics` returns them.
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
@@ -115,14 +109,7 @@ pub struct Metrics {
     pub phase_lag: Option<f64>,
     pub legs: Legs<LegSummary>,
     /// The last few completed steps of each leg.
-    pub recent: Legs<Vec<RecentStep>>,
-}
-
-#[derive(Debug, Clone, Serialize)]
-pub struct RecentStep {
-    pub t_start: f64,
-    #[serde(flatten)]
-    pub figures: StepFigures,
+    pub recent: Legs<Vec<Step>>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -197,13 +184,7 @@ fn snapshot(sim: &Simulation, rate: Rate, paused: bool, recording: Option<String
     let f = experiment::figures(sim, METRICS_SINCE_S.min(sim.time()), sim.time());
     let recent = |l: usize| {
         let s = g.steps(l);
-        s[s.len().saturating_sub(RECENT)..]
-            .iter()
-            .map(|s| RecentStep {
-                t_start: s.t_start,
-                figures: s.figures,
-            })
-            .collect()
+        s[s.len().saturating_sub(RECENT)..].to_vec()
     };
     Snapshot {
         state: State {

@@ -89,13 +89,14 @@ impl Protocol {
 pub struct Figures {
     pub speed_m_s: f64,
     pub phase_lag: Option<f64>,
-    pub legs: Legs,
+    pub legs: Legs<LegSummary>,
 }
 
+/// One value per leg.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Legs {
-    pub left: LegSummary,
-    pub right: LegSummary,
+pub struct Legs<T> {
+    pub left: T,
+    pub right: T,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
