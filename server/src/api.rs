@@ -9,7 +9,7 @@ use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
-use felis_sim::sim::{limits, InputError};
+use felis_sim::sim::{limits, InputError, Push};
 use felis_sim::{Leg, ParamSet};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
@@ -188,36 +188,8 @@ async fn perturb(
     State(st): State<AppState>,
     Body(r): Body<PerturbReq>,
 ) -> Result<Json<Value>, ApiError> {
-    let cmd = match (r.impulse, r.force, r.duration_s) {
-        (Some(j), None, None) => Command::Impulse {
-            body: r.body,
-            impulse: j,
-        },
-        (None, Some(f), Some(d)) => Command::Force {
-            body: r.body,
-            force: f,
-            duration_s: d,
-        },
-        (None, Some(_), None) => {
-            return Err(ApiError::invalid(
-                "duration_s",
-                "a force needs a duration_s",
-            ))
-        }
-        (Some(_), _, Some(_)) => {
-            return Err(ApiError::invalid(
-                "duration_s",
-                "an impulse takes no duration_s",
-            ))
-        }
-        (Some(_), Some(_), None) => {
-            return Err(ApiError::invalid(
-                "force",
-                "give an impulse or a force, not both",
-            ))
-        }
-        (None, None, _) => return Err(ApiError::invalid("impulse", "give an impulse or a force")),
-    };
+    let push = Push::from_fields(r.impulse, r.force, r.duration_s)?;
+    let cmd = Command::Push { body: r.body, push };
     send(&st, cmd).await
 }
 

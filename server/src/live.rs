@@ -6,7 +6,7 @@
 use felis_sim::experiment::{self, Legs};
 use felis_sim::sim::InputError;
 use felis_sim::{
-    Event, Leg, LegSummary, ParamSet, Phase, Simulation, Status, Step, MUSCLES, SYNERGIES,
+    Event, Leg, LegSummary, ParamSet, Phase, Push, Simulation, Status, Step, MUSCLES, SYNERGIES,
 };
 use serde::Serialize;
 use std::sync::Arc;
@@ -43,14 +43,9 @@ pub enum Command {
         ramp_s: f64,
     },
     FirstStep(Leg),
-    Impulse {
+    Push {
         body: String,
-        impulse: [f64; 2],
-    },
-    Force {
-        body: String,
-        force: [f64; 2],
-        duration_s: f64,
+        push: Push,
     },
     Pause,
     Resume,
@@ -342,18 +337,7 @@ impl Loop {
                 self.sim.first_step(leg);
                 self.evoked = true;
             }
-            Command::Impulse { body, impulse } => {
-                self.sim.impulse(&body, impulse)?;
-                self.each_logger(|l, sim| l.log_perturbation(sim, &body, impulse, None));
-            }
-            Command::Force {
-                body,
-                force,
-                duration_s,
-            } => {
-                self.sim.force(&body, force, duration_s)?;
-                self.each_logger(|l, sim| l.log_perturbation(sim, &body, force, Some(duration_s)));
-            }
+            Command::Push { body, push } => self.sim.push(&body, push)?,
             Command::Pause => self.paused = true,
             Command::Resume => {
                 self.paused = false;

@@ -3,6 +3,8 @@
 
 mod api;
 mod live;
+mod plot;
+mod report;
 mod rerun_log;
 
 use anyhow::{bail, Context, Result};
@@ -11,6 +13,7 @@ use felis_sim::experiment::{self, Protocol, Report};
 use felis_sim::{Leg, ParamSet};
 use rayon::prelude::*;
 use serde::Serialize;
+use serde_json::json;
 use std::time::Instant;
 
 #[derive(Parser)]
@@ -36,6 +39,13 @@ enum Cmd {
     Sweep(SweepArgs),
     /// Headless real-time factor of a walk with no logging.
     Bench(BenchArgs),
+    /// Run the shipped experiments (sweep, fig9, perturb, oscillator) and write the
+    /// results, the comparison with the study and cat data, and the figures.
+    Report {
+        /// Output folder.
+        #[arg(long, default_value = "docs/results")]
+        out: std::path::PathBuf,
+    },
     /// Print a parameter set (resolved) as JSON.
     Params {
         #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
@@ -92,6 +102,11 @@ struct Common {
 
 #[derive(Args)]
 struct RunArgs {
+    /// An experiment protocol: an embedded name (fig9, sweep, perturb, oscillator) or a
+    /// JSON file (see experiments/README.md). It sets Psi, duration, warm-up, first leg,
+    /// perturbations and parameter set, so those options cannot be given with it.
+    #[arg(long, conflicts_with_all = ["psi", "psi_schedule", "psi_ramp", "params", "dt", "duration", "warmup", "first_leg", "first_step_at"])]
+    experiment: Option<String>,
     /// Constant descending drive Psi in [0, 1].
     #[arg(long, conflicts_with = "psi_schedule")]
     psi: Option<f64>,
@@ -183,7 +198,7 @@ struct Timed {
     realtime_factor: f64,
 }
 
-fn load_params(name: &str) -> Result<ParamSet> {
+pub(crate) fn load_params(name: &str) -> Result<ParamSet> {
     if name.ends_with(".json") || std::path::Path::new(name).is_file() {
         let text = std::fs::read_to_string(name).with_context(|| format!("reading {name}"))?;
         ParamSet::from_json(&text).map_err(|e| anyhow::anyhow!("{name}: {e}"))
@@ -209,6 +224,7 @@ fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
         warmup_s: common.warmup,
         first_leg: common.first_leg.into(),
         first_step_at_s: common.first_step_at,
+        perturbations: Vec::new(),
     })
 }
 
@@ -235,25 +251,53 @@ fn run_protocol(a: &RunArgs) -> Result<Protocol> {
     })
 }
 
+/// `felis run --experiment`: every run of the protocol file, in parallel.
+fn run_experiment(name: &str, json: bool) -> Result<()> {
+    let e = report::load(name)?;
+    let runs = report::run_all(&report::jobs(&e)?, false)?;
+    let reports: Vec<&Report> = runs.iter().map(|r| &r.report).collect();
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({"experiment": &e, "runs": reports}))?
+        );
+    } else {
+        println!("{} (version {}): {}", e.name, e.version, e.description);
+        print_reports(&reports, None);
+    }
+    Ok(())
+}
+
 fn record(a: RecordArgs) -> Result<()> {
-    let p = run_protocol(&a.run)?;
-    let params = load_params(&a.run.common.params)?;
+    let (params, p, dt) = match &a.run.experiment {
+        Some(name) => {
+            let e = report::load(name)?;
+            let mut runs = e.runs();
+            if runs.len() != 1 {
+                bail!(
+                    "{name} is a sweep of {} runs: record one with --psi",
+                    runs.len()
+                );
+            }
+            (load_params(&e.params)?, runs.remove(0), e.dt_s)
+        }
+        None => (
+            load_params(&a.run.common.params)?,
+            run_protocol(&a.run)?,
+            a.run.common.dt,
+        ),
+    };
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     // Same inputs, same recording id: two identical runs give identical files.
-    let id = format!(
-        "felis-{}-{:?}-{}-{:?}",
-        params.name, p.psi_schedule, p.duration_s, a.run.common.dt
-    );
+    let id = format!("felis-{}-{p:?}-{dt:?}", params.name);
     let rec = rerun_log::file_stream(&a.out, &id)
         .with_context(|| format!("opening {}", a.out.display()))?;
     let probe = felis_sim::Simulation::new(params.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut logger = rerun_log::Logger::new(rec, &probe, a.trace_hz)?;
     drop(probe);
-    let t = timed_run(params, a.run.common.dt, &p, |sim, events| {
-        logger.log(sim, events)
-    })?;
+    let t = timed_run(params, dt, &p, |sim, events| logger.log(sim, events))?;
     logger.flush();
     drop(logger);
     eprintln!(
@@ -396,19 +440,32 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 }
 
 fn print_table(runs: &[Timed]) {
+    let rows: Vec<(&Report, Option<f64>)> = runs
+        .iter()
+        .map(|t| (&t.report, Some(t.realtime_factor)))
+        .collect();
+    print_rows(&rows);
+}
+
+fn print_reports(reports: &[&Report], rtf: Option<f64>) {
+    let rows: Vec<(&Report, Option<f64>)> = reports.iter().map(|r| (*r, rtf)).collect();
+    print_rows(&rows);
+}
+
+/// The gait table: one row per run (RTF: real-time factor, when measured).
+fn print_rows(runs: &[(&Report, Option<f64>)]) {
     println!(
         "{:>5} {:>7} {:>6} {:>5} | {:>4} {:>7} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>4} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>6}",
         "psi", "speed", "lag", "fall", "nL", "stanceL", "swingL", "periodL", "dutyL", "AEP_L", "PEP_L", "nR", "stanceR", "swingR", "dutyR", "AEP_R", "PEP_R", "RTF"
     );
-    for t in runs {
-        let r = &t.report;
+    for &(r, rtf) in runs {
         let (nl, nr) = (r.figures.legs.left.steps, r.figures.legs.right.steps);
         let (l, rt) = (&r.figures.legs.left.mean, &r.figures.legs.right.mean);
         println!(
-            "{:>5.2} {:>7.3} {:>6} {:>5} | {:>4} {:>7.3} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>4} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>6.1}",
+            "{:>5.2} {:>7.3} {:>6} {:>5} | {:>4} {:>7.3} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>4} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>6}",
             r.psi, r.figures.speed_m_s, opt(r.figures.phase_lag, 2), opt(r.fall_time_s, 1),
             nl, l.stance_s, l.swing_s, l.period_s, l.duty, l.aep_m, l.pep_m,
-            nr, rt.stance_s, rt.swing_s, rt.duty, rt.aep_m, rt.pep_m, t.realtime_factor
+            nr, rt.stance_s, rt.swing_s, rt.duty, rt.aep_m, rt.pep_m, opt(rtf, 1)
         );
         for s in r.segments.iter().flatten() {
             println!(
@@ -557,6 +614,16 @@ fn main() -> Result<()> {
     match cli.cmd {
         Cmd::Serve(a) => serve(a)?,
         Cmd::Record(a) => record(a)?,
+        Cmd::Run(RunArgs {
+            experiment: Some(name),
+            common,
+            ..
+        }) => run_experiment(&name, common.json)?,
+        Cmd::Report { out } => {
+            let results = report::compute(false)?;
+            report::write(&results, &out)?;
+            eprintln!("felis: wrote {}", out.display());
+        }
         Cmd::Run(a) => {
             let p = run_protocol(&a)?;
             let t = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_, _| {})?;

@@ -2,7 +2,7 @@
 //! simulation's public observation only, on the timeline `sim_time`, decimated: the stick
 //! figure at ~60 Hz, neuron and muscle traces at a configurable rate (default 200 Hz).
 
-use felis_sim::{Event, Simulation, MUSCLES, SYNERGIES};
+use felis_sim::{Event, Push, Simulation, MUSCLES, SYNERGIES};
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextLogView, TimeSeriesView,
     Vertical,
@@ -122,22 +122,14 @@ impl Logger {
 
     /// Show a perturbation as an arrow at the body's push point: an impulse (N s) for a
     /// moment, or a force (N) for its duration.
-    pub fn log_perturbation(
-        &mut self,
-        sim: &Simulation,
-        body: &str,
-        v: [f64; 2],
-        force_duration_s: Option<f64>,
-    ) {
+    fn log_perturbation(&mut self, sim: &Simulation, t: f64, body: &str, push: Push) {
         let Some(at) = sim.push_point(body) else {
             return;
         };
-        let scale = if force_duration_s.is_some() {
-            ARROW_M_PER_N
-        } else {
-            ARROW_M_PER_NS
+        let (v, scale, shown_s) = match push {
+            Push::Impulse { impulse } => (impulse, ARROW_M_PER_NS, IMPULSE_ARROW_S),
+            Push::Force { force, duration_s } => (force, ARROW_M_PER_N, duration_s),
         };
-        let t = sim.time();
         self.rec.set_duration_secs(TIMELINE, t);
         let _ = self.rec.log(
             "figure/perturbation",
@@ -146,11 +138,7 @@ impl Logger {
                 .with_labels([body.to_string()])
                 .with_colors([rgb([0xff, 0x7f, 0x0e])]),
         );
-        let _ = self.rec.log(
-            "events",
-            &rerun::TextLog::new(format!("perturbation on {body}: {v:?}")),
-        );
-        self.clear_arrow_at = Some(t + force_duration_s.unwrap_or(IMPULSE_ARROW_S));
+        self.clear_arrow_at = Some(t + shown_s);
     }
 
     /// Log after a step: the step's events, and the figure and traces when due.
@@ -166,6 +154,9 @@ impl Logger {
             let (te, text) = describe(e);
             self.rec.set_duration_secs(TIMELINE, te);
             let _ = self.rec.log("events", &rerun::TextLog::new(text));
+            if let Event::Push { t, body, push } = *e {
+                self.log_perturbation(sim, t, body, push);
+            }
             // A touch-down completes a step: log its figures.
             if let Event::TouchDown { leg, .. } = e {
                 if let Some(step) = sim
@@ -274,6 +265,7 @@ fn describe(e: &Event) -> (f64, String) {
         ),
         Event::Phase { leg, t, phase } => (*t, format!("{} NPG phase {phase:?}", leg.name())),
         Event::Fall { t, reason } => (*t, format!("FALL: {reason:?}")),
+        Event::Push { t, body, push } => (*t, format!("perturbation on {body}: {push}")),
     }
 }
 

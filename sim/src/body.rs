@@ -456,14 +456,6 @@ impl Body {
         true
     }
 
-    pub fn apply_impulse(&mut self, name: &str, j: [f64; 2]) -> bool {
-        let Some((h, at)) = self.push_point(name) else {
-            return false;
-        };
-        self.world.bodies[h].apply_impulse_at_point(Vector::new(j[0], j[1]), at, true);
-        true
-    }
-
     /// True if rapier quarantined a body (NaN or infinite state).
     pub fn diverged(&self) -> bool {
         !self.world.quarantine().is_empty()

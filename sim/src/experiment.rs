@@ -2,16 +2,16 @@
 //! gait report they produce. Pure: wall-clock figures are added by the caller.
 
 use crate::gait::LegSummary;
-use crate::params::{ParamError, ParamSet};
-use crate::sim::{Leg, Simulation, Status};
-use serde::Serialize;
+use crate::params::{parse_json, ParamError, ParamSet};
+use crate::sim::{Leg, Push, Simulation, Status};
+use serde::{Deserialize, Serialize};
 
 /// When the first step is evoked by default (s). Our choice: early, before the stance
 /// synergy has pushed both legs towards their PEP (evoked at 0.1 s, the start fails at
 /// Psi 0.40 with the tuned set; at 0.02-0.05 s it starts at every Psi tested).
 pub const DEFAULT_FIRST_STEP_AT: f64 = 0.05;
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Protocol {
     /// (time s, Psi) breakpoints, sorted by time; Psi is constant between them.
     pub psi_schedule: Vec<(f64, f64)>,
@@ -21,6 +21,17 @@ pub struct Protocol {
     pub warmup_s: f64,
     pub first_leg: Leg,
     pub first_step_at_s: f64,
+    /// Perturbations, sorted by time.
+    pub perturbations: Vec<TimedPush>,
+}
+
+/// A perturbation at a given time of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TimedPush {
+    pub t_s: f64,
+    pub body: String,
+    #[serde(flatten)]
+    pub push: Push,
 }
 
 impl Protocol {
@@ -32,6 +43,7 @@ impl Protocol {
             warmup_s: 5.0,
             first_leg: Leg::Left,
             first_step_at_s: DEFAULT_FIRST_STEP_AT,
+            perturbations: Vec::new(),
         }
     }
 
@@ -50,22 +62,36 @@ impl Protocol {
                 .trim()
                 .parse()
                 .map_err(|_| format!("`{part}`: bad Psi"))?;
-            if !(t.is_finite() && t >= 0.0) {
-                return Err(format!("`{part}`: time must be >= 0"));
-            }
-            if !(0.0..=1.0).contains(&psi) {
-                return Err(format!("`{part}`: Psi must be in [0, 1]"));
-            }
-            if out.last().is_some_and(|&(t0, _)| t <= t0) {
-                return Err(format!("`{part}`: times must increase"));
-            }
             out.push((t, psi));
         }
-        match out.first() {
-            None => Err("empty schedule".into()),
-            Some(&(t0, _)) if t0 != 0.0 => Err("the schedule must start at time 0".into()),
-            _ => Ok(out),
+        Self::check_schedule(&out).map_err(|(i, e)| match out.get(i) {
+            Some((t, psi)) => format!("`{t}:{psi}`: {e}"),
+            None => e,
+        })?;
+        Ok(out)
+    }
+
+    /// A schedule starts at time 0, its times increase and its Psi values are in [0, 1].
+    /// The error names the offending breakpoint's index.
+    pub fn check_schedule(schedule: &[(f64, f64)]) -> Result<(), (usize, String)> {
+        if schedule.is_empty() {
+            return Err((0, "empty schedule".into()));
         }
+        for (i, &(t, psi)) in schedule.iter().enumerate() {
+            if !(t.is_finite() && t >= 0.0) {
+                return Err((i, "time must be >= 0".into()));
+            }
+            if i == 0 && t != 0.0 {
+                return Err((i, "the schedule must start at time 0".into()));
+            }
+            if !(0.0..=1.0).contains(&psi) {
+                return Err((i, "Psi must be in [0, 1]".into()));
+            }
+            if i > 0 && t <= schedule[i - 1].0 {
+                return Err((i, "times must increase".into()));
+            }
+        }
+        Ok(())
     }
 
     /// Constant-Psi segments: (start, end, Psi).
@@ -152,13 +178,14 @@ pub fn run(
         None => Simulation::new(params)?,
     };
     let mut next = 0;
+    let mut next_push = 0;
     let mut evoked = false;
     let dt = sim.dt();
     while sim.time() < protocol.duration_s - 0.5 * dt && !sim.fallen() {
         while next < protocol.psi_schedule.len()
             && protocol.psi_schedule[next].0 <= sim.time() + 0.5 * dt
         {
-            // Values were validated by parse_schedule; an invalid one is ignored.
+            // Values were validated by check_schedule; an invalid one is ignored.
             let (t, psi) = protocol.psi_schedule[next];
             let _ = if t > 0.0 && protocol.psi_ramp_s > 0.0 {
                 sim.ramp_psi(psi, protocol.psi_ramp_s)
@@ -166,6 +193,14 @@ pub fn run(
                 sim.set_psi(psi)
             };
             next += 1;
+        }
+        while next_push < protocol.perturbations.len()
+            && protocol.perturbations[next_push].t_s <= sim.time() + 0.5 * dt
+        {
+            // Validated by Experiment::from_json; an invalid one is ignored.
+            let p = &protocol.perturbations[next_push];
+            let _ = sim.push(&p.body, p.push);
+            next_push += 1;
         }
         if !evoked && sim.time() + 0.5 * dt >= protocol.first_step_at_s {
             sim.first_step(protocol.first_leg);
@@ -216,6 +251,198 @@ pub fn run(
     Ok((sim, report))
 }
 
+/// An experiment protocol file (`experiments/*.json`): a named, versioned description of
+/// one run, or of a sweep (one run per Psi value).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Experiment {
+    pub name: String,
+    pub version: u32,
+    pub description: String,
+    /// An embedded parameter set's name or a file path (the caller resolves it).
+    pub params: String,
+    /// Time step (s); None: the parameter set's.
+    pub dt_s: Option<f64>,
+    /// The run (for a sweep: its template; Psi comes from `sweep_psi`).
+    pub protocol: Protocol,
+    /// One run per value at constant Psi, instead of the schedule.
+    pub sweep_psi: Option<Vec<f64>>,
+}
+
+/// The file's shape; see `experiments/README.md`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ExperimentFile {
+    name: String,
+    version: u32,
+    description: String,
+    #[serde(default = "default_params")]
+    params: String,
+    duration_s: f64,
+    #[serde(default)]
+    dt_s: Option<f64>,
+    #[serde(default = "default_warmup")]
+    warmup_s: f64,
+    #[serde(default)]
+    first_leg: Leg,
+    #[serde(default = "default_first_step_at")]
+    first_step_at_s: f64,
+    #[serde(default)]
+    psi_schedule: Option<Vec<(f64, f64)>>,
+    #[serde(default)]
+    psi_ramp_s: f64,
+    #[serde(default)]
+    sweep_psi: Option<Vec<f64>>,
+    #[serde(default)]
+    perturbations: Vec<PushFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PushFile {
+    t_s: f64,
+    body: String,
+    #[serde(default)]
+    impulse: Option<[f64; 2]>,
+    #[serde(default)]
+    force: Option<[f64; 2]>,
+    #[serde(default)]
+    duration_s: Option<f64>,
+}
+
+fn default_params() -> String {
+    crate::params::DEFAULT_SET.to_string()
+}
+fn default_warmup() -> f64 {
+    5.0
+}
+fn default_first_step_at() -> f64 {
+    DEFAULT_FIRST_STEP_AT
+}
+
+/// Longest run a protocol file may ask for (s).
+pub const MAX_DURATION_S: f64 = 3600.0;
+
+impl Experiment {
+    /// Parse and check a protocol file; the error names the offending field.
+    pub fn from_json(text: &str) -> Result<Self, ParamError> {
+        let f: ExperimentFile = parse_json(text)?;
+        fn fail<T>(path: String, message: String) -> Result<T, ParamError> {
+            Err(ParamError { path, message })
+        }
+        if f.name.is_empty()
+            || !f
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return fail("name".into(), "must be non-empty, of A-Za-z0-9_-".into());
+        }
+        if f.version == 0 {
+            return fail("version".into(), "must be >= 1".into());
+        }
+        if !(f.duration_s.is_finite() && f.duration_s > 0.0 && f.duration_s <= MAX_DURATION_S) {
+            return fail(
+                "duration_s".into(),
+                format!("must be in (0, {MAX_DURATION_S}]"),
+            );
+        }
+        if let Some(dt) = f.dt_s {
+            if !(dt.is_finite() && dt > 0.0 && dt <= 0.005) {
+                return fail("dt_s".into(), "must be in (0, 0.005] s".into());
+            }
+        }
+        if !(f.warmup_s.is_finite() && f.warmup_s >= 0.0 && f.warmup_s < f.duration_s) {
+            return fail(
+                "warmup_s".into(),
+                "must be >= 0 and below duration_s".into(),
+            );
+        }
+        if !(f.first_step_at_s.is_finite() && f.first_step_at_s >= 0.0) {
+            return fail("first_step_at_s".into(), "must be >= 0".into());
+        }
+        if !(f.psi_ramp_s.is_finite() && f.psi_ramp_s >= 0.0) {
+            return fail("psi_ramp_s".into(), "must be >= 0".into());
+        }
+        let schedule = match (f.psi_schedule, &f.sweep_psi) {
+            (Some(s), None) => {
+                Protocol::check_schedule(&s)
+                    .or_else(|(i, e)| fail(format!("psi_schedule[{i}]"), e))?;
+                s
+            }
+            (None, Some(values)) => {
+                if values.is_empty() {
+                    return fail("sweep_psi".into(), "needs at least one value".into());
+                }
+                if let Some(i) = values.iter().position(|p| !(0.0..=1.0).contains(p)) {
+                    return fail(format!("sweep_psi[{i}]"), "Psi must be in [0, 1]".into());
+                }
+                vec![(0.0, values[0])]
+            }
+            (Some(_), Some(_)) => {
+                return fail(
+                    "sweep_psi".into(),
+                    "give psi_schedule or sweep_psi, not both".into(),
+                )
+            }
+            (None, None) => {
+                return fail("psi_schedule".into(), "missing (or give sweep_psi)".into())
+            }
+        };
+        let mut perturbations = Vec::new();
+        for (i, p) in f.perturbations.into_iter().enumerate() {
+            let at = |field: &str| format!("perturbations[{i}].{field}");
+            if !(p.t_s.is_finite() && p.t_s >= 0.0 && p.t_s < f.duration_s) {
+                return fail(at("t_s"), "must be in [0, duration_s)".into());
+            }
+            if perturbations
+                .last()
+                .is_some_and(|q: &TimedPush| p.t_s < q.t_s)
+            {
+                return fail(at("t_s"), "perturbations must be sorted by time".into());
+            }
+            let push = Push::from_fields(p.impulse, p.force, p.duration_s)
+                .and_then(|push| push.check(&p.body).map(|_| push))
+                .or_else(|e| fail(at(e.field), e.message))?;
+            perturbations.push(TimedPush {
+                t_s: p.t_s,
+                body: p.body,
+                push,
+            });
+        }
+        Ok(Experiment {
+            name: f.name,
+            version: f.version,
+            description: f.description,
+            params: f.params,
+            dt_s: f.dt_s,
+            protocol: Protocol {
+                psi_schedule: schedule,
+                psi_ramp_s: f.psi_ramp_s,
+                duration_s: f.duration_s,
+                warmup_s: f.warmup_s,
+                first_leg: f.first_leg,
+                first_step_at_s: f.first_step_at_s,
+                perturbations,
+            },
+            sweep_psi: f.sweep_psi,
+        })
+    }
+
+    /// The runs it describes: one, or one per swept Psi value.
+    pub fn runs(&self) -> Vec<Protocol> {
+        match &self.sweep_psi {
+            None => vec![self.protocol.clone()],
+            Some(values) => values
+                .iter()
+                .map(|&psi| Protocol {
+                    psi_schedule: vec![(0.0, psi)],
+                    ..self.protocol.clone()
+                })
+                .collect(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -243,5 +470,112 @@ mod tests {
             p.segments(),
             vec![(0.0, 10.0, 0.1), (10.0, 20.0, 0.4), (20.0, 30.0, 0.1)]
         );
+    }
+
+    fn parse_err(text: &str) -> ParamError {
+        Experiment::from_json(text).unwrap_err()
+    }
+
+    const BASE: &str = r#""name": "t", "version": 1, "description": "d", "duration_s": 10"#;
+
+    #[test]
+    fn shipped_protocols_parse() {
+        for text in [
+            include_str!("../../experiments/fig9.json"),
+            include_str!("../../experiments/sweep.json"),
+            include_str!("../../experiments/perturb.json"),
+            include_str!("../../experiments/oscillator.json"),
+        ] {
+            let e = Experiment::from_json(text).unwrap();
+            assert!(!e.runs().is_empty(), "{}", e.name);
+        }
+        let sweep = Experiment::from_json(include_str!("../../experiments/sweep.json")).unwrap();
+        let runs = sweep.runs();
+        assert_eq!(runs.len(), 11);
+        assert_eq!(runs[0].psi_schedule, vec![(0.0, 0.05)]);
+        assert_eq!(runs[10].psi_schedule, vec![(0.0, 0.55)]);
+        let perturb =
+            Experiment::from_json(include_str!("../../experiments/perturb.json")).unwrap();
+        assert_eq!(
+            perturb.protocol.perturbations[0],
+            TimedPush {
+                t_s: 15.0,
+                body: "pelvis".into(),
+                push: Push::Impulse {
+                    impulse: [0.5, 0.0]
+                }
+            }
+        );
+    }
+
+    #[test]
+    fn defaults_fill_what_a_file_leaves_out() {
+        let e =
+            Experiment::from_json(&format!(r#"{{{BASE}, "psi_schedule": [[0, 0.2]]}}"#)).unwrap();
+        assert_eq!(e.params, crate::params::DEFAULT_SET);
+        assert_eq!(e.protocol.warmup_s, 5.0);
+        assert_eq!(e.protocol.first_leg, Leg::Left);
+        assert_eq!(e.protocol.first_step_at_s, DEFAULT_FIRST_STEP_AT);
+        assert!(e.protocol.perturbations.is_empty() && e.sweep_psi.is_none());
+    }
+
+    #[test]
+    fn bad_protocols_name_the_field() {
+        let cases = [
+            (r#"{"name": "t"}"#.to_string(), "version"),
+            (format!(r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "colour": 1}}"#), "colour"),
+            (format!(r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "first_leg": "middle"}}"#), "first_leg"),
+            (format!(r#"{{{BASE}, "psi_schedule": [[0, 0.2], [0, 0.3]]}}"#), "psi_schedule[1]"),
+            (format!(r#"{{{BASE}, "psi_schedule": [[1, 0.2]]}}"#), "psi_schedule[0]"),
+            (format!(r#"{{{BASE}, "psi_schedule": [[0, 1.2]]}}"#), "psi_schedule[0]"),
+            (format!(r#"{{{BASE}, "psi_schedule": [[0, "x"]]}}"#), "psi_schedule[0][1]"),
+            (format!(r#"{{{BASE}}}"#), "psi_schedule"),
+            (format!(r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "sweep_psi": [0.1]}}"#), "sweep_psi"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1, -0.1]}}"#), "sweep_psi[1]"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "warmup_s": 20}}"#), "warmup_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "dt_s": 0}}"#), "dt_s"),
+            (r#"{"name": "a b", "version": 1, "description": "d", "duration_s": 1, "sweep_psi": [0.1]}"#.to_string(), "name"),
+            (r#"{"name": "t", "version": 1, "description": "d", "duration_s": -1, "sweep_psi": [0.1]}"#.to_string(), "duration_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "body": "tail", "impulse": [0.1, 0]}}]}}"#), "perturbations[0].body"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "body": "pelvis", "impulse": [9, 0]}}]}}"#), "perturbations[0].impulse"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "body": "pelvis", "force": [1, 0]}}]}}"#), "perturbations[0].duration_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 11, "body": "pelvis", "impulse": [0.1, 0]}}]}}"#), "perturbations[0].t_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 2, "body": "pelvis", "impulse": [0.1, 0]}}, {{"t_s": 1, "body": "spine", "impulse": [0.1, 0]}}]}}"#), "perturbations[1].t_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "body": "pelvis", "impulse": [0.1, 0], "when": 3}}]}}"#), "perturbations[0].when"),
+        ];
+        for (text, field) in cases {
+            let e = parse_err(&text);
+            assert_eq!(e.path, field, "{text}: {e}");
+            assert!(!e.message.is_empty());
+        }
+        assert!(parse_err("{not json").message.contains("invalid JSON"));
+    }
+
+    #[test]
+    fn perturbations_apply_at_their_time() {
+        let p = Protocol {
+            perturbations: vec![TimedPush {
+                t_s: 0.3,
+                body: "pelvis".into(),
+                push: Push::Impulse {
+                    impulse: [0.5, 0.0],
+                },
+            }],
+            ..Protocol::constant(0.25, 0.5)
+        };
+        let mut seen = Vec::new();
+        experiment_run(&p, |sim, events| {
+            for e in events {
+                if let crate::Event::Push { t, body, .. } = e {
+                    seen.push((*t, *body, sim.time()));
+                }
+            }
+        });
+        assert_eq!(seen.len(), 1);
+        assert!((seen[0].0 - 0.3).abs() < 1e-9 && seen[0].1 == "pelvis");
+    }
+
+    fn experiment_run(p: &Protocol, on_step: impl FnMut(&Simulation, &[crate::Event])) {
+        run(ParamSet::named("tuned").unwrap(), None, p, on_step).unwrap();
     }
 }

@@ -328,7 +328,8 @@ pub struct SimParams {
     pub fall: FallP,
 }
 
-/// A parameter error, naming the field path (and the file, where the caller knows it).
+/// An error in a JSON input (a parameter set or an experiment file), naming the field path
+/// (and the file, where the caller knows it).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamError {
     pub path: String,
@@ -387,11 +388,7 @@ impl ParamSet {
         let value: serde_json::Value =
             serde_json::from_str(text).map_err(|e| err("", format!("invalid JSON: {e}")))?;
         let value = resolve_overlay(value, 0)?;
-        let set: ParamSet = serde_path_to_error::deserialize(value).map_err(|e| {
-            let path = e.path().to_string();
-            let message = e.into_inner().to_string();
-            err(field_path(&path, &message), message)
-        })?;
+        let set: ParamSet = from_value(value)?;
         set.validate()?;
         Ok(set)
     }
@@ -454,6 +451,21 @@ impl ParamSet {
 /// (`.` at the top); serde names an unknown or missing field only in its message
 /// ("unknown field `x`, expected ...", "missing field `x`"), and the path of a missing
 /// field is its parent's.
+/// Deserialize JSON text; an error names the offending field's path.
+pub fn parse_json<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ParamError> {
+    let value: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| err("", format!("invalid JSON: {e}")))?;
+    from_value(value)
+}
+
+fn from_value<T: serde::de::DeserializeOwned>(value: serde_json::Value) -> Result<T, ParamError> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let message = e.into_inner().to_string();
+        err(field_path(&path, &message), message)
+    })
+}
+
 pub fn field_path(path: &str, message: &str) -> String {
     let path = if path == "." { "" } else { path };
     let named = message

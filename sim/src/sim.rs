@@ -45,9 +45,77 @@ fn bad(field: &'static str, message: impl Into<String>) -> InputError {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// A perturbation of a body: an impulse, or a constant force for a while.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Push {
+    /// N s, x forward, y up.
+    Impulse { impulse: [f64; 2] },
+    /// N, for `duration_s` seconds.
+    Force { force: [f64; 2], duration_s: f64 },
+}
+
+impl std::fmt::Display for Push {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Push::Impulse { impulse: [x, y] } => write!(f, "impulse ({x}, {y}) N s"),
+            Push::Force {
+                force: [x, y],
+                duration_s,
+            } => write!(f, "force ({x}, {y}) N for {duration_s} s"),
+        }
+    }
+}
+
+impl Push {
+    /// From the optional fields of a request or a file: an impulse alone, or a force with
+    /// its duration.
+    pub fn from_fields(
+        impulse: Option<[f64; 2]>,
+        force: Option<[f64; 2]>,
+        duration_s: Option<f64>,
+    ) -> Result<Self, InputError> {
+        match (impulse, force, duration_s) {
+            (Some(impulse), None, None) => Ok(Push::Impulse { impulse }),
+            (None, Some(force), Some(duration_s)) => Ok(Push::Force { force, duration_s }),
+            (None, Some(_), None) => Err(bad("duration_s", "a force needs a duration_s")),
+            (Some(_), _, Some(_)) => Err(bad("duration_s", "an impulse takes no duration_s")),
+            (Some(_), Some(_), None) => Err(bad("force", "give an impulse or a force, not both")),
+            (None, None, _) => Err(bad("impulse", "give an impulse or a force")),
+        }
+    }
+
+    /// Whether the simulation would accept this push on `body`; the body's static name.
+    pub fn check(&self, body: &str) -> Result<&'static str, InputError> {
+        let Some(&name) = BODY_NAMES.iter().find(|b| **b == body) else {
+            return Err(bad(
+                "body",
+                format!("unknown body `{body}` (known: {})", BODY_NAMES.join(", ")),
+            ));
+        };
+        match *self {
+            Push::Impulse { impulse } => check_vec("impulse", impulse, limits::MAX_IMPULSE)?,
+            Push::Force { force, duration_s } => {
+                check_vec("force", force, limits::MAX_FORCE)?;
+                if !(duration_s.is_finite()
+                    && duration_s > 0.0
+                    && duration_s <= limits::MAX_FORCE_DURATION)
+                {
+                    return Err(bad(
+                        "duration_s",
+                        format!("must be in (0, {}] s", limits::MAX_FORCE_DURATION),
+                    ));
+                }
+            }
+        }
+        Ok(name)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Leg {
+    #[default]
     Left,
     Right,
 }
@@ -90,10 +158,32 @@ pub enum Status {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Event {
-    TouchDown { leg: Leg, t: f64, toe_rel_x: f64 },
-    LiftOff { leg: Leg, t: f64, toe_rel_x: f64 },
-    Phase { leg: Leg, t: f64, phase: Phase },
-    Fall { t: f64, reason: FallReason },
+    TouchDown {
+        leg: Leg,
+        t: f64,
+        toe_rel_x: f64,
+    },
+    LiftOff {
+        leg: Leg,
+        t: f64,
+        toe_rel_x: f64,
+    },
+    Phase {
+        leg: Leg,
+        t: f64,
+        phase: Phase,
+    },
+    Fall {
+        t: f64,
+        reason: FallReason,
+    },
+    /// A perturbation applied at the start of this step.
+    Push {
+        t: f64,
+        body: &'static str,
+        #[serde(flatten)]
+        push: Push,
+    },
 }
 
 /// One leg's observable state.
@@ -162,6 +252,8 @@ pub struct Simulation {
     stim_ms: f64,
     forces: Vec<Force>,
     impulses: Vec<(String, [f64; 2])>,
+    /// Pushes accepted since the last step, reported as events of the next one.
+    pushed: Vec<(&'static str, Push)>,
     contact: [bool; 2],
     phase: [Phase; 2],
     status: Status,
@@ -217,6 +309,7 @@ impl Simulation {
             stim_until: [f64::NEG_INFINITY; 2],
             stim_ms: params.controller.npg.first_step_ms.value,
             forces: Vec::new(),
+            pushed: Vec::new(),
             impulses: Vec::new(),
             contact: [false; 2],
             phase: [Phase::E; 2],
@@ -302,43 +395,39 @@ impl Simulation {
 
     /// An impulse (N s) on a named body, applied at the next step boundary.
     pub fn impulse(&mut self, body: &str, j: [f64; 2]) -> Result<(), InputError> {
-        self.check_body(body)?;
-        check_vec("impulse", j, limits::MAX_IMPULSE)?;
-        self.impulses.push((body.to_string(), j));
-        Ok(())
+        self.push(body, Push::Impulse { impulse: j })
     }
 
     /// A constant force (N) on a named body for `duration_s`.
     pub fn force(&mut self, body: &str, f: [f64; 2], duration_s: f64) -> Result<(), InputError> {
-        self.check_body(body)?;
-        check_vec("force", f, limits::MAX_FORCE)?;
-        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= limits::MAX_FORCE_DURATION)
-        {
-            return Err(bad(
-                "duration_s",
-                format!("must be in (0, {}] s", limits::MAX_FORCE_DURATION),
-            ));
+        self.push(
+            body,
+            Push::Force {
+                force: f,
+                duration_s,
+            },
+        )
+    }
+
+    /// Apply a perturbation to a named body from the next step boundary.
+    pub fn push(&mut self, body: &str, push: Push) -> Result<(), InputError> {
+        let body = push.check(body)?;
+        match push {
+            Push::Impulse { impulse } => self.impulses.push((body.to_string(), impulse)),
+            Push::Force { force, duration_s } => self.forces.push(Force {
+                body: body.to_string(),
+                f: force,
+                until: self.t + duration_s,
+            }),
         }
-        self.forces.push(Force {
-            body: body.to_string(),
-            f,
-            until: self.t + duration_s,
-        });
+        // Reported as an event of the step at whose start it applies.
+        self.pushed.push((body, push));
         Ok(())
     }
 
     /// Where a push on a named body acts (world, m), or None for an unknown body.
     pub fn push_point(&self, body: &str) -> Option<[f64; 2]> {
         self.body.push_point(body).map(|(_, p)| [p.x, p.y])
-    }
-
-    fn check_body(&self, body: &str) -> Result<(), InputError> {
-        self.body.push_point(body).map(|_| ()).ok_or_else(|| {
-            bad(
-                "body",
-                format!("unknown body `{body}` (known: {})", body_names().join(", ")),
-            )
-        })
     }
 
     fn sensors(&self, leg: usize, q: &[f64; 3], qd: &[f64; 3]) -> ([MuscleState; 7], Sensors) {
@@ -366,9 +455,19 @@ impl Simulation {
                 self.ramp = None;
             }
         }
+        for (body, push) in std::mem::take(&mut self.pushed) {
+            self.events.push(Event::Push {
+                t: self.t,
+                body,
+                push,
+            });
+        }
         self.body.begin_step();
+        // An impulse is delivered as a force over this one step: rapier recomputes the
+        // velocities of multibody links from the joint velocities, so a velocity change
+        // applied to a link directly would be lost.
         for (name, j) in std::mem::take(&mut self.impulses) {
-            self.body.apply_impulse(&name, j);
+            self.body.add_force(&name, [j[0] / self.dt, j[1] / self.dt]);
         }
         self.forces.retain(|f| f.until > self.t);
         for f in &self.forces {
@@ -518,18 +617,21 @@ impl Simulation {
 }
 
 /// Bodies that accept perturbations.
+pub const BODY_NAMES: [&str; 9] = [
+    "support",
+    "spine",
+    "pelvis",
+    "left/thigh",
+    "left/shank",
+    "left/foot",
+    "right/thigh",
+    "right/shank",
+    "right/foot",
+];
+
+/// Bodies that accept perturbations, as owned strings.
 pub fn body_names() -> Vec<String> {
-    let mut v = vec![
-        "support".to_string(),
-        "spine".to_string(),
-        "pelvis".to_string(),
-    ];
-    for leg in LEGS {
-        for link in LINKS {
-            v.push(format!("{leg}/{link}"));
-        }
-    }
-    v
+    BODY_NAMES.iter().map(|s| s.to_string()).collect()
 }
 
 fn check_psi(psi: f64) -> Result<(), InputError> {

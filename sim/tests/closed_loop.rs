@@ -150,3 +150,33 @@ fn a_fall_is_a_reported_state_not_a_panic() {
     assert_eq!(sim.observe(), before);
     assert!(before.neurons.iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn an_impulse_changes_the_forward_momentum() {
+    // Two identical runs, one pushed forward on the pelvis at 0.6 s: just after the push
+    // the support moves faster by about J / (total mass) (contacts absorb some).
+    let run = |push: bool| {
+        let mut sim = Simulation::new(tuned()).unwrap();
+        sim.set_psi(0.3).unwrap();
+        sim.run_until(0.05);
+        sim.first_step(Leg::Left);
+        sim.run_until(0.6);
+        if push {
+            sim.impulse("pelvis", [1.0, 0.0]).unwrap();
+        }
+        sim.step();
+        sim.step();
+        sim.observe().support_speed
+    };
+    let dv = run(true) - run(false);
+    let b = tuned().body;
+    let (t, s) = (&b.trunk, &b.segments);
+    let mass = t.support_mass.value
+        + t.spine_mass.value
+        + t.pelvis_mass.value
+        + 2.0 * (s.thigh.mass.value + s.shank.mass.value + s.foot.mass.value);
+    assert!(
+        dv > 0.3 / mass && dv < 1.5 / mass,
+        "speed change {dv:.3} m/s for 1 N s on about {mass:.2} kg"
+    );
+}
