@@ -295,8 +295,10 @@ fn serve_drive_and_refuse_bad_input() {
     assert_eq!(srv.get("/api/state")["recording"], "api-walk");
     let t = srv.get("/api/state")["t"].as_f64().unwrap();
     srv.wait_sim(t + 2.0);
+    // Valid, but a recording is in progress: a conflict.
+    let (code, v) = srv.call("POST", "/api/recordings", Some(r#"{"name": "other"}"#));
+    assert_eq!(code, 409, "{v}");
     for (body, status) in [
-        (json!({"name": "api-walk"}), 422),
         (json!({"name": "../escape"}), 422),
         (json!({"name": "/abs/path"}), 422),
         (json!({"name": "nul\u{0}byte"}), 422),
@@ -311,7 +313,10 @@ fn serve_drive_and_refuse_bad_input() {
     assert_eq!(code, 409, "download while recording");
     srv.ok("DELETE", "/api/recordings/current", json!({}));
     let (code, v) = srv.call("DELETE", "/api/recordings/current", None);
-    assert_eq!((code, v["field"].as_str()), (422, Some("recording")), "{v}");
+    assert_eq!(code, 409, "nothing to stop: {v}");
+    // The name is taken now.
+    let (code, v) = srv.call("POST", "/api/recordings", Some(r#"{"name": "api-walk"}"#));
+    assert_eq!(code, 409, "{v}");
     let list = srv.get("/api/recordings");
     assert_eq!(list["recordings"][0]["name"], "api-walk", "{list}");
     let resp = ureq::get(&format!("{}/api/recordings/api-walk", srv.base))

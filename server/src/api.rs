@@ -2,7 +2,7 @@
 //! simulation thread, answer. Every error is `{"error": "...", "field": "..."}` with a 4xx
 //! status (5xx only if the simulation thread is gone).
 
-use crate::live::{Command, Live, Rate, RATE_RANGE};
+use crate::live::{Command, CommandError, Live, Rate, RATE_RANGE};
 use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::StatusCode;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
@@ -26,6 +26,8 @@ pub struct AppState {
     /// The parameter set the simulation runs with (updated on reset).
     pub params: Arc<RwLock<ParamSet>>,
     pub recordings_dir: std::path::PathBuf,
+    /// With a token, every mutating request and the stream need `Authorization: Bearer`.
+    pub token: Option<Arc<str>>,
 }
 
 /// An API error: status, message, and the offending field if there is one.
@@ -53,6 +55,68 @@ impl From<InputError> for ApiError {
     fn from(e: InputError) -> Self {
         Self::invalid(e.field, e.message)
     }
+}
+
+impl From<CommandError> for ApiError {
+    fn from(e: CommandError) -> Self {
+        match e {
+            CommandError::Input(e) => e.into(),
+            CommandError::Conflict(m) => Self::new(StatusCode::CONFLICT, m, None),
+            // 507: the request is fine, the recordings folder cannot store it.
+            CommandError::Storage(m) => Self::new(StatusCode::INSUFFICIENT_STORAGE, m, None),
+        }
+    }
+}
+
+/// The token check: mutating methods and the stream need the bearer token when the
+/// server has one (the stream may carry it as `?access_token=`, since a browser's
+/// EventSource cannot set headers). Compared in constant time.
+async fn require_token(
+    State(st): State<AppState>,
+    req: Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let Some(token) = &st.token else {
+        return next.run(req).await;
+    };
+    let guarded = req.method() != axum::http::Method::GET || req.uri().path() == "/api/stream";
+    if !guarded {
+        return next.run(req).await;
+    }
+    let header = req
+        .headers()
+        .get(axum::http::header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    let query = req
+        .uri()
+        .query()
+        .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("access_token=")));
+    let given = header.or(if req.uri().path() == "/api/stream" {
+        query
+    } else {
+        None
+    });
+    if given.is_some_and(|g| token_matches(g, token)) {
+        return next.run(req).await;
+    }
+    let mut r = ApiError::new(
+        StatusCode::UNAUTHORIZED,
+        "this server needs `Authorization: Bearer <token>` for this request",
+        Some("Authorization"),
+    )
+    .into_response();
+    r.headers_mut().insert(
+        axum::http::header::WWW_AUTHENTICATE,
+        axum::http::HeaderValue::from_static("Bearer"),
+    );
+    r
+}
+
+/// Constant time in the token's content (its length may show).
+pub fn token_matches(given: &str, token: &str) -> bool {
+    use subtle::ConstantTimeEq;
+    given.len() == token.len() && bool::from(given.as_bytes().ct_eq(token.as_bytes()))
 }
 
 impl IntoResponse for ApiError {
@@ -86,6 +150,15 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Body<T> {
         } else {
             &bytes[..]
         };
+        // serde would read a struct from an array too; bodies are objects.
+        let first = text.iter().find(|b| !b.is_ascii_whitespace());
+        if first.is_some_and(|b| *b != b'{') && serde_json::from_slice::<Value>(text).is_ok() {
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "the body must be a JSON object",
+                None,
+            ));
+        }
         let mut de = serde_json::Deserializer::from_slice(text);
         let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
@@ -282,10 +355,6 @@ async fn put_rate(
 pub fn parse_rate(v: &Value) -> Result<Rate, String> {
     match v {
         Value::String(s) if s == "max" => Ok(Rate::Max),
-        Value::String(s) => s
-            .parse::<f64>()
-            .map_err(|_| format!("`{s}` is neither a number nor \"max\""))
-            .and_then(|x| parse_rate(&json!(x))),
         Value::Number(n) => {
             let x = n.as_f64().unwrap_or(f64::NAN);
             if (RATE_RANGE.0..=RATE_RANGE.1).contains(&x) {
@@ -489,6 +558,10 @@ pub fn router(st: AppState) -> Router {
             )
         })
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn_with_state(
+            st.clone(),
+            require_token,
+        ))
         .with_state(st)
 }
 
@@ -511,10 +584,92 @@ async fn limits() -> Json<Value> {
 )]
 struct ApiDoc;
 
-/// The OpenAPI document, generated from the handlers' annotations.
+/// The OpenAPI document: paths and responses from the handlers' annotations; the request
+/// bodies' schemas from [`request_schemas`], which state every bound exactly.
 pub fn openapi() -> Value {
-    serde_json::to_value(ApiDoc::openapi()).expect("serialises")
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("serialises");
+    for (name, schema) in request_schemas() {
+        doc["components"]["schemas"][name] = schema;
+    }
+    // Reset takes an empty body (the current set).
+    doc["paths"]["/api/reset"]["post"]["requestBody"]["required"] = json!(false);
+    doc
 }
+
+/// JSON Schemas of the request bodies, from the same constants the server checks against,
+/// so that a body is valid by the schema exactly when the server accepts it (but for a
+/// parameter-set object in `reset`, whose hundreds of values the server validates).
+pub fn request_schemas() -> Vec<(&'static str, Value)> {
+    let strict = |props: Value, required: &[&str]| json!({"type": "object", "properties": props, "required": required, "additionalProperties": false});
+    let vector = |max: f64, unit: &str| {
+        json!({"type": "array", "items": {"type": "number", "minimum": -max, "maximum": max},
+               "minItems": 2, "maxItems": 2, "description": format!("[x forward, y up] ({unit}), each component within ±{max}")})
+    };
+    let body = json!({"type": "string", "enum": felis_sim::sim::BODY_NAMES});
+    let embedded: Vec<&str> = felis_sim::params::EMBEDDED
+        .iter()
+        .map(|(n, _)| *n)
+        .collect();
+    vec![
+        (
+            "PsiReq",
+            strict(
+                json!({
+                    "psi": {"type": "number", "minimum": 0.0, "maximum": 1.0, "description": "descending drive"},
+                    "ramp_s": {"type": "number", "minimum": 0.0, "description": "ramp time (s); 0 or absent: at once"},
+                }),
+                &["psi"],
+            ),
+        ),
+        (
+            "LegReq",
+            strict(
+                json!({"leg": {"type": "string", "enum": ["left", "right"]}}),
+                &["leg"],
+            ),
+        ),
+        (
+            "PerturbReq",
+            json!({"oneOf": [
+                strict(json!({"body": body, "impulse": vector(limits::MAX_IMPULSE, "N s")}), &["body", "impulse"]),
+                strict(json!({"body": body, "force": vector(limits::MAX_FORCE, "N"),
+                    "duration_s": {"type": "number", "exclusiveMinimum": 0.0, "maximum": limits::MAX_FORCE_DURATION}}),
+                    &["body", "force", "duration_s"]),
+            ]}),
+        ),
+        (
+            "ResetReq",
+            strict(
+                json!({"params": {
+                    "description": "an embedded set's name, or a parameter set (full, or an overlay naming its base) as an object; null or absent: the current set",
+                    "oneOf": [{"type": "string", "enum": embedded}, {"type": "object"}, {"type": "null"}],
+                }}),
+                &[],
+            ),
+        ),
+        (
+            "RateReq",
+            strict(
+                json!({"rate": {
+                    "description": "simulated seconds per wall second, or \"max\"",
+                    "oneOf": [{"type": "number", "minimum": RATE_RANGE.0, "maximum": RATE_RANGE.1}, {"type": "string", "enum": ["max"]}],
+                }}),
+                &["rate"],
+            ),
+        ),
+        (
+            "RecordingReq",
+            strict(
+                json!({"name": {"type": "string", "pattern": RECORDING_NAME_PATTERN,
+            "description": "plain name; the file is recordings/NAME.rrd"}}),
+                &["name"],
+            ),
+        ),
+    ]
+}
+
+/// What [`check_recording_name`] accepts, as a regular expression.
+pub const RECORDING_NAME_PATTERN: &str = "^[A-Za-z0-9_-]{1,64}$";
 
 /// Documented input bounds, for `GET /api/limits` and the README.
 pub fn limits_json() -> Value {

@@ -36,7 +36,7 @@ impl Serialize for Rate {
 /// Bounds of `Rate::Factor`.
 pub const RATE_RANGE: (f64, f64) = (0.01, 100.0);
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub enum Command {
     SetPsi {
         psi: f64,
@@ -59,8 +59,34 @@ pub enum Command {
     StopRecording,
 }
 
+/// Why a command was refused.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CommandError {
+    /// A bad value (the field is named).
+    Input(InputError),
+    /// Valid, but not now (a recording in progress, a name taken, nothing to stop).
+    Conflict(String),
+    /// The recordings folder cannot take a recording (not writable, or too little space).
+    Storage(String),
+}
+
+impl std::fmt::Display for CommandError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CommandError::Input(e) => write!(f, "{e}"),
+            CommandError::Conflict(m) | CommandError::Storage(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+impl From<InputError> for CommandError {
+    fn from(e: InputError) -> Self {
+        CommandError::Input(e)
+    }
+}
+
 /// What a command answers: the step at which it applied, or why it was refused.
-pub type Reply = Result<u64, InputError>;
+pub type Reply = Result<u64, CommandError>;
 
 /// One leg's state for the API.
 #[derive(Debug, Clone, Serialize)]
@@ -149,7 +175,13 @@ pub struct Options {
     /// Record from the start to this file (name, path).
     pub record: Option<(String, std::path::PathBuf)>,
     pub trace_hz: f64,
+    /// A recording does not start with less free space than this in its folder.
+    pub min_free_bytes: u64,
 }
+
+/// Default of [`Options::min_free_bytes`]: a few minutes of recording at the default rates
+/// (about 0.15 MB per simulated second).
+pub const DEFAULT_MIN_FREE_BYTES: u64 = 64 << 20;
 
 const RECENT: usize = 8;
 const METRICS_SINCE_S: f64 = 2.0;
@@ -216,51 +248,59 @@ fn snapshot(sim: &Simulation, rate: Rate, paused: bool, recording: Option<String
     }
 }
 
+impl Loop {
+    /// The loop's state from its options: the simulation and its loggers.
+    fn build(opts: &Options) -> anyhow::Result<Self> {
+        let sim = new_sim(&opts.params, opts.psi).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let live_log = match opts.rerun_port {
+            None => None,
+            Some(port) => {
+                // Loopback only, whatever the HTTP bind: the gRPC stream has no access control.
+                let rec = rerun::RecordingStreamBuilder::new("felis").serve_grpc_opts(
+                    "127.0.0.1",
+                    port,
+                    rerun::ServerOptions::default(),
+                )?;
+                Some(Logger::new(rec, &sim, opts.trace_hz)?)
+            }
+        };
+        let file_log = match &opts.record {
+            None => None,
+            Some((name, path)) => Some(
+                open_recording(name, path, &sim, opts.trace_hz, opts.min_free_bytes)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+            ),
+        };
+        Ok(Loop {
+            sim,
+            trace_hz: opts.trace_hz,
+            live_log,
+            file_log,
+            params: opts.params.clone(),
+            rate: opts.rate,
+            paused: false,
+            auto_start_s: opts.auto_start_s,
+            evoked: false,
+            anchor: (Instant::now(), 0.0),
+            min_free_bytes: opts.min_free_bytes,
+        })
+    }
+}
+
 /// Start the loop on its own thread. Join the handle after dropping every [`Live`] so
 /// that recordings are flushed and closed before the process ends.
 pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>)> {
-    let sim = new_sim(&opts.params, opts.psi).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let live_log = match opts.rerun_port {
-        None => None,
-        Some(port) => {
-            let rec = rerun::RecordingStreamBuilder::new("felis").serve_grpc_opts(
-                "127.0.0.1",
-                port,
-                rerun::ServerOptions::default(),
-            )?;
-            Some(Logger::new(rec, &sim, opts.trace_hz)?)
-        }
-    };
-    let file_log = match &opts.record {
-        None => None,
-        Some((name, path)) => Some(
-            open_recording(name, path, &sim, opts.trace_hz).map_err(|e| anyhow::anyhow!("{e}"))?,
-        ),
-    };
+    let lp = Loop::build(&opts)?;
     let (cmd_tx, cmd_rx) = mpsc::channel(64);
-    let recording = opts.record.as_ref().map(|(n, _)| n.clone());
-    let (snap_tx, snap_rx) = watch::channel(Arc::new(snapshot(&sim, opts.rate, false, recording)));
+    let (snap_tx, snap_rx) = watch::channel(Arc::new(lp.snapshot()));
     let (ev_tx, _) = broadcast::channel(1024);
     let events = ev_tx.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let stop_flag = stop.clone();
-    let lp = Loop {
-        sim,
-        trace_hz: opts.trace_hz,
-        live_log,
-        file_log,
-        params: opts.params,
-        rate: opts.rate,
-        paused: false,
-        auto_start_s: opts.auto_start_s,
-        evoked: false,
-        anchor: (Instant::now(), 0.0),
-    };
     let ch = Channels {
         commands: cmd_rx,
         snapshots: snap_tx,
         events: ev_tx,
-        stop: stop_flag,
+        stop: stop.clone(),
     };
     let handle = std::thread::Builder::new()
         .name("felis-sim".into())
@@ -284,25 +324,44 @@ fn open_recording(
     path: &std::path::Path,
     sim: &Simulation,
     trace_hz: f64,
-) -> Result<Recording, InputError> {
-    let fail = |e: &dyn std::fmt::Display| InputError {
-        field: "name",
-        message: format!("cannot record to {}: {e}", path.display()),
+    min_free_bytes: u64,
+) -> Result<Recording, CommandError> {
+    let fail = |e: &dyn std::fmt::Display| {
+        CommandError::Storage(format!("cannot record to {}: {e}", path.display()))
     };
     if path.exists() {
-        return Err(InputError {
-            field: "name",
-            message: format!("a recording named `{name}` exists already"),
-        });
+        return Err(CommandError::Conflict(format!(
+            "a recording named `{name}` exists already"
+        )));
     }
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| fail(&e))?;
+        let free = free_bytes(dir).map_err(|e| fail(&e))?;
+        if free < min_free_bytes {
+            return Err(fail(&format!(
+                "only {} MB free, {} MB needed to start a recording",
+                free >> 20,
+                min_free_bytes >> 20
+            )));
+        }
     }
     // Probe writability first: rerun's file sink reports I/O errors only on its own thread.
     std::fs::File::create(path).map_err(|e| fail(&e))?;
     let rec = rerun_log::file_stream(path, &format!("felis-live-{name}")).map_err(|e| fail(&e))?;
     let logger = Logger::new(rec, sim, trace_hz).map_err(|e| fail(&e))?;
     Ok((name.to_string(), logger))
+}
+
+/// Bytes available to this user on the file system holding `dir`.
+fn free_bytes(dir: &std::path::Path) -> std::io::Result<u64> {
+    let c = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes())
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+    // SAFETY: `c` is a valid NUL-terminated path and `st` a plain-old-data out value.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(st.f_bavail as u64 * st.f_frsize as u64)
 }
 
 fn new_sim(params: &ParamSet, psi: f64) -> Result<Simulation, felis_sim::ParamError> {
@@ -326,6 +385,7 @@ struct Loop {
     evoked: bool,
     /// Wall time and sim time at the last change of pacing.
     anchor: (Instant, f64),
+    min_free_bytes: u64,
 }
 
 impl Loop {
@@ -360,19 +420,21 @@ impl Loop {
             }
             Command::StartRecording { name, path } => {
                 if let Some((current, _)) = &self.file_log {
-                    return Err(InputError {
-                        field: "name",
-                        message: format!("already recording `{current}`; stop it first"),
-                    });
+                    return Err(CommandError::Conflict(format!(
+                        "already recording `{current}`; stop it first"
+                    )));
                 }
-                self.file_log = Some(open_recording(&name, &path, &self.sim, self.trace_hz)?);
+                self.file_log = Some(open_recording(
+                    &name,
+                    &path,
+                    &self.sim,
+                    self.trace_hz,
+                    self.min_free_bytes,
+                )?);
             }
             Command::StopRecording => {
                 let Some((_, logger)) = self.file_log.take() else {
-                    return Err(InputError {
-                        field: "recording",
-                        message: "no recording in progress".into(),
-                    });
+                    return Err(CommandError::Conflict("no recording in progress".into()));
                 };
                 // Flushed, then closed (footer written) when the stream drops.
                 logger.flush();
@@ -393,10 +455,34 @@ impl Loop {
         }
     }
 
+    fn snapshot(&self) -> Snapshot {
+        snapshot(&self.sim, self.rate, self.paused, self.recording())
+    }
+
     /// Publish the current snapshot; false once nobody can read it any more.
     fn publish(&self, snapshots: &watch::Sender<Arc<Snapshot>>) -> bool {
-        let snap = snapshot(&self.sim, self.rate, self.paused, self.recording());
-        snapshots.send(Arc::new(snap)).is_ok()
+        snapshots.send(Arc::new(self.snapshot())).is_ok()
+    }
+
+    /// Step `n` times: the automatic first step when due, events out, loggers fed.
+    fn advance(&mut self, n: u64, events: &broadcast::Sender<Event>) {
+        for _ in 0..n {
+            if let Some(at) = self.auto_start_s {
+                if !self.evoked && self.sim.time() >= at {
+                    self.sim.first_step(Leg::Left);
+                    self.evoked = true;
+                }
+            }
+            let evs = self.sim.step();
+            for e in evs {
+                // No subscribers is fine.
+                let _ = events.send(*e);
+            }
+            if self.live_log.is_some() || self.file_log.is_some() {
+                let evs = evs.to_vec();
+                self.each_logger(|l, sim| l.log(sim, &evs));
+            }
+        }
     }
 
     fn recording(&self) -> Option<String> {
@@ -469,23 +555,7 @@ fn run(mut lp: Loop, ch: Channels) {
             }
         }
         let n = lp.due();
-        for _ in 0..n {
-            if let Some(at) = lp.auto_start_s {
-                if !lp.evoked && lp.sim.time() >= at {
-                    lp.sim.first_step(Leg::Left);
-                    lp.evoked = true;
-                }
-            }
-            let evs = lp.sim.step();
-            for e in evs {
-                // No subscribers is fine.
-                let _ = events.send(*e);
-            }
-            if lp.live_log.is_some() || lp.file_log.is_some() {
-                let evs = evs.to_vec();
-                lp.each_logger(|l, sim| l.log(sim, &evs));
-            }
-        }
+        lp.advance(n, &events);
         // Commands published already; otherwise only new steps change the state.
         if n > 0 && last_publish.elapsed() >= PUBLISH_EVERY {
             if !lp.publish(&snapshots) {
@@ -495,6 +565,119 @@ fn run(mut lp: Loop, ch: Channels) {
         }
         if n == 0 {
             std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn options() -> Options {
+        Options {
+            params: ParamSet::named("tuned").unwrap(),
+            psi: 0.25,
+            rate: Rate::Max,
+            auto_start_s: Some(experiment::DEFAULT_FIRST_STEP_AT),
+            rerun_port: None,
+            record: None,
+            trace_hz: rerun_log::DEFAULT_TRACE_HZ,
+            min_free_bytes: 0,
+        }
+    }
+
+    /// One thing a client can do to the loop, or simulated time passing.
+    #[derive(Debug, Clone)]
+    enum Op {
+        Cmd(Command),
+        Advance(u64),
+    }
+
+    fn op() -> impl Strategy<Value = Op> {
+        let body = prop::sample::select(felis_sim::sim::BODY_NAMES.to_vec());
+        // Beyond the limits too: the loop must refuse those and go on.
+        let comp = -3.0..3.0f64;
+        let force = -70.0..70.0f64;
+        prop_oneof![
+            3 => (1u64..600).prop_map(Op::Advance),
+            1 => (-0.5..1.5f64, prop_oneof![Just(0.0), 0.0..3.0f64]).prop_map(|(psi, ramp_s)| Op::Cmd(Command::SetPsi { psi, ramp_s })),
+            2 => (body.clone(), comp.clone(), comp).prop_map(|(b, x, y)| Op::Cmd(Command::Push {
+                body: b.to_string(),
+                push: Push::Impulse { impulse: [x, y] },
+            })),
+            1 => (body, force.clone(), force, 0.0..2.0f64).prop_map(|(b, x, y, d)| Op::Cmd(Command::Push {
+                body: b.to_string(),
+                push: Push::Force { force: [x, y], duration_s: d },
+            })),
+            1 => prop::bool::ANY.prop_map(|l| Op::Cmd(Command::FirstStep(if l { Leg::Left } else { Leg::Right }))),
+            1 => Just(Op::Cmd(Command::Pause)),
+            1 => Just(Op::Cmd(Command::Resume)),
+            1 => Just(Op::Cmd(Command::Reset(None))),
+            // (The path is set in the case's own folder.)
+            1 => prop::sample::select(vec!["a", "b"]).prop_map(|n| Op::Cmd(Command::StartRecording {
+                name: n.to_string(),
+                path: std::path::PathBuf::new(),
+            })),
+            1 => Just(Op::Cmd(Command::StopRecording)),
+        ]
+    }
+
+    /// Every number of the observable state is finite, unless the run has diverged (and
+    /// then it says so).
+    fn finite_or_diverged(lp: &Loop) -> bool {
+        let o = lp.sim.observe();
+        let json = serde_json::to_string(&o).unwrap();
+        !json.contains("null")
+            || matches!(
+                lp.sim.status(),
+                Status::Fallen {
+                    reason: felis_sim::FallReason::Diverged,
+                    ..
+                }
+            )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+
+        #[test]
+        fn random_command_sequences_never_break_the_loop(seq in prop::collection::vec(op(), 1..14)) {
+            let dir = std::env::temp_dir().join(format!(
+                "felis-prop-{}-{}",
+                std::process::id(),
+                std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos()
+            ));
+            std::fs::create_dir_all(&dir).unwrap();
+            let mut lp = Loop::build(&options()).unwrap();
+            let (events, _) = broadcast::channel(1024);
+            for op in seq {
+                match op {
+                    Op::Cmd(Command::StartRecording { name, .. }) => {
+                        let path = dir.join(format!("{name}.rrd"));
+                        let _ = lp.apply(Command::StartRecording { name, path });
+                    }
+                    Op::Cmd(c) => {
+                        let _ = lp.apply(c);
+                    }
+                    Op::Advance(n) => lp.advance(n, &events),
+                }
+                prop_assert!(finite_or_diverged(&lp), "non-finite state at t = {}", lp.sim.time());
+                // The state the API serves says whether the model has fallen.
+                let snap = lp.snapshot();
+                prop_assert_eq!(snap.state.fallen, lp.sim.fallen());
+                prop_assert_eq!(snap.state.fallen, !matches!(snap.state.status, Status::Running));
+            }
+            // Whatever happened, a reset brings back a running model that steps.
+            lp.apply(Command::Reset(None)).unwrap();
+            lp.apply(Command::SetPsi { psi: 0.25, ramp_s: 0.0 }).unwrap();
+            prop_assert!(!lp.sim.fallen() && lp.sim.time() == 0.0);
+            lp.advance(2000, &events);
+            lp.advance(1000, &events);
+            prop_assert!(!lp.sim.fallen(), "fell after reset: {:?}", lp.sim.status());
+            prop_assert!(!lp.sim.gait().steps(0).is_empty(), "no step within 1.5 s of a reset");
+            drop(lp);
+            let _ = std::fs::remove_dir_all(&dir);
         }
     }
 }

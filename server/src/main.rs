@@ -161,6 +161,33 @@ struct ServeArgs {
     /// Rate of the neuron and muscle traces (Hz of simulated time).
     #[arg(long, default_value_t = rerun_log::DEFAULT_TRACE_HZ)]
     trace_hz: f64,
+    /// Bearer token for mutating requests and the stream (at least 16 characters).
+    /// Required to bind to an address other than loopback.
+    #[arg(long, env = "FELIS_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// A recording does not start with less free space (MB) in the recordings folder.
+    #[arg(long, default_value_t = live::DEFAULT_MIN_FREE_BYTES >> 20)]
+    min_free_mb: u64,
+}
+
+/// The bind rule: loopback is open to this machine's users only; any other address
+/// needs a token (of at least 16 characters).
+fn check_access(bind: &str, token: Option<&str>) -> Result<()> {
+    use std::net::ToSocketAddrs;
+    if let Some(t) = token {
+        if t.len() < 16 {
+            bail!("--token / FELIS_TOKEN must be at least 16 characters");
+        }
+        return Ok(());
+    }
+    let addrs: Vec<_> = bind
+        .to_socket_addrs()
+        .with_context(|| format!("--bind {bind}: not an address"))?
+        .collect();
+    if let Some(a) = addrs.iter().find(|a| !a.ip().is_loopback()) {
+        bail!("--bind {bind} ({a}) is not loopback: give --token (or FELIS_TOKEN) so that only token holders can drive the simulation");
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -333,6 +360,7 @@ fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
             rerun_port: if logging { Some(free_port()?) } else { None },
             record: logging.then(|| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
             trace_hz: rerun_log::DEFAULT_TRACE_HZ,
+            min_free_bytes: live::DEFAULT_MIN_FREE_BYTES,
         })
     };
     let sim_t = |l: &live::Live| l.snapshot.borrow().state.t;
@@ -348,6 +376,7 @@ fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
         live: l.clone(),
         params: std::sync::Arc::new(std::sync::RwLock::new(params.clone())),
         recordings_dir: dir.clone(),
+        token: None,
     });
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
     let addr = listener.local_addr()?;
@@ -529,12 +558,16 @@ fn parse_range(s: &str) -> Result<Vec<f64>> {
 const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
 
 fn serve(a: ServeArgs) -> Result<()> {
+    check_access(&a.bind, a.token.as_deref())?;
     let params = load_params(&a.params)?;
     if !(0.0..=1.0).contains(&a.psi) {
         bail!("--psi must be in [0, 1]");
     }
-    let rate = api::parse_rate(&serde_json::Value::String(a.rate.clone()))
-        .map_err(|e| anyhow::anyhow!("--rate: {e}"))?;
+    let rate = match a.rate.parse::<f64>() {
+        Ok(x) => api::parse_rate(&json!(x)),
+        Err(_) => api::parse_rate(&json!(a.rate)),
+    }
+    .map_err(|e| anyhow::anyhow!("--rate: {e}"))?;
     let record = match &a.record {
         None => None,
         Some(file) => {
@@ -554,6 +587,7 @@ fn serve(a: ServeArgs) -> Result<()> {
         rerun_port: (a.rerun_port != 0).then_some(a.rerun_port),
         record,
         trace_hz: a.trace_hz,
+        min_free_bytes: a.min_free_mb << 20,
     })?;
     if a.rerun_port != 0 {
         eprintln!(
@@ -566,6 +600,7 @@ fn serve(a: ServeArgs) -> Result<()> {
         live,
         params: std::sync::Arc::new(std::sync::RwLock::new(params)),
         recordings_dir: a.recordings_dir.clone(),
+        token: a.token.as_deref().map(std::sync::Arc::from),
     });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

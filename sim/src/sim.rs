@@ -13,11 +13,12 @@ use crate::network::Sensors;
 use crate::params::{ParamError, ParamSet};
 use serde::Serialize;
 
-/// Bounds on inputs; anything outside is rejected with an [`InputError`].
+/// Bounds on inputs; anything outside is rejected with an [`InputError`]. Vectors are
+/// bounded per component (a box, which a JSON Schema can state exactly).
 pub mod limits {
-    /// Largest impulse magnitude accepted (N s).
+    /// Largest impulse component accepted (N s).
     pub const MAX_IMPULSE: f64 = 2.0;
-    /// Largest force magnitude accepted (N).
+    /// Largest force component accepted (N).
     pub const MAX_FORCE: f64 = 50.0;
     /// Longest force duration accepted (s).
     pub const MAX_FORCE_DURATION: f64 = 10.0;
@@ -646,11 +647,10 @@ fn check_vec(field: &'static str, v: [f64; 2], max: f64) -> Result<(), InputErro
     if !v.iter().all(|x| x.is_finite()) {
         return Err(bad(field, "components must be finite numbers"));
     }
-    let norm = v[0].hypot(v[1]);
-    if norm > max {
+    if v.iter().any(|x| x.abs() > max) {
         return Err(bad(
             field,
-            format!("magnitude {norm:.3} exceeds the limit {max}"),
+            format!("each component must be in [-{max}, {max}], got {v:?}"),
         ));
     }
     Ok(())

@@ -90,25 +90,56 @@ fn bad_inputs_are_refused_and_change_nothing() {
 }
 
 #[test]
-fn strongest_accepted_push_never_gives_nan() {
+fn strongest_accepted_push_at_any_phase_never_gives_nan() {
+    // The largest impulse the API accepts (each component at the limit, and along the
+    // axes), on the pelvis and on a foot, at four points of a step cycle: the run either
+    // goes on with a finite state or reports a fall; a new simulation walks again.
     use felis_sim::sim::limits::MAX_IMPULSE;
-    for dir in [[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0], [0.0, 1.0]] {
-        let mut sim = Simulation::new(tuned()).unwrap();
-        sim.set_psi(0.3).unwrap();
-        sim.run_until(0.05);
-        sim.first_step(Leg::Left);
-        sim.run_until(0.6);
-        sim.impulse("pelvis", [dir[0] * MAX_IMPULSE, dir[1] * MAX_IMPULSE])
-            .unwrap();
-        sim.run_until(2.0);
-        let o = sim.observe();
-        let finite = serde_json::to_value(&o).unwrap().to_string();
-        assert!(
-            !finite.contains("null") || sim.fallen(),
-            "non-finite state without a fall"
-        );
-        assert!(o.neurons.iter().all(|v| v.is_finite()));
-    }
+    use rayon::prelude::*;
+    let m = MAX_IMPULSE;
+    let pushes = [
+        ("pelvis", [m, m]),
+        ("pelvis", [-m, -m]),
+        ("pelvis", [-m, m]),
+        ("pelvis", [0.0, -m]),
+        ("left/foot", [m, -m]),
+    ];
+    let cases: Vec<_> = pushes
+        .iter()
+        .flat_map(|&p| (0..4).map(move |k| (p, 2.0 + 0.15 * k as f64)))
+        .collect();
+    let outcomes: Vec<bool> = cases
+        .par_iter()
+        .map(|&((body, j), at)| {
+            let mut sim = Simulation::new(tuned()).unwrap();
+            sim.set_psi(0.25).unwrap();
+            sim.run_until(0.05);
+            sim.first_step(Leg::Left);
+            sim.run_until(at);
+            sim.impulse(body, j).unwrap();
+            sim.run_until(at + 1.5);
+            let o = sim.observe();
+            let json = serde_json::to_value(&o).unwrap().to_string();
+            assert!(
+                !json.contains("null") || sim.fallen(),
+                "{body} {j:?} at {at} s: non-finite state without a fall"
+            );
+            assert!(o.neurons.iter().all(|v| v.is_finite()));
+            sim.fallen()
+        })
+        .collect();
+    let falls = outcomes.iter().filter(|f| **f).count();
+    eprintln!(
+        "{falls} of {} strongest pushes made the model fall",
+        cases.len()
+    );
+    // After any of them, a reset (a new simulation from the same set) walks.
+    let mut sim = Simulation::new(tuned()).unwrap();
+    sim.set_psi(0.25).unwrap();
+    sim.run_until(0.05);
+    sim.first_step(Leg::Left);
+    assert!(sim.run_until(4.0), "the reset model does not walk");
+    assert!(sim.gait().steps(0).len() >= 4);
 }
 
 #[test]
