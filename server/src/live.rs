@@ -97,6 +97,39 @@ pub struct State {
     pub support_speed: f64,
     pub params: String,
     pub legs: Legs<LegState>,
+    pub figure: Figure,
+    /// The last perturbation applied since the start or the last reset.
+    pub perturbation: Option<Perturbation>,
+}
+
+/// The stick figure as the dashboard's canvas draws it (m, world: x forward, y up), the
+/// same points the Rerun logger draws.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figure {
+    /// The front support's hinge, where the spine rides on its wheels.
+    pub support: [f64; 2],
+    /// The hip, at the back of the pelvis: the trunk is the line support -> hip.
+    pub hip: [f64; 2],
+    /// Hip, knee, ankle and toe of each leg.
+    pub legs: Legs<[[f64; 2]; 4]>,
+    /// The ground's height (the rig's frame puts it at y = 0).
+    pub ground_y: f64,
+}
+
+/// A perturbation as applied, so clients (the dashboard's arrow, tests) can see it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Perturbation {
+    pub body: String,
+    /// `impulse` (N s) or `force` (N).
+    pub kind: &'static str,
+    pub vector: [f64; 2],
+    /// A force's duration (s); none for an impulse.
+    pub duration_s: Option<f64>,
+    /// Simulated time and step at which it applied.
+    pub t: f64,
+    pub step: u64,
+    /// The point it acts at (m, world) when it applied.
+    pub at: [f64; 2],
 }
 
 /// Gait metrics so far, as `GET /api/metrics` returns them.
@@ -178,7 +211,13 @@ fn leg_state(o: &felis_sim::Observation, l: usize) -> LegState {
     }
 }
 
-fn snapshot(sim: &Simulation, rate: Rate, paused: bool, recording: Option<String>) -> Snapshot {
+fn snapshot(
+    sim: &Simulation,
+    rate: Rate,
+    paused: bool,
+    recording: Option<String>,
+    perturbation: Option<Perturbation>,
+) -> Snapshot {
     let o = sim.observe();
     let g = sim.gait();
     let f = experiment::figures(sim, METRICS_SINCE_S.min(sim.time()), sim.time());
@@ -203,6 +242,16 @@ fn snapshot(sim: &Simulation, rate: Rate, paused: bool, recording: Option<String
                 left: leg_state(&o, 0),
                 right: leg_state(&o, 1),
             },
+            figure: Figure {
+                support: [o.support.x, o.support.y],
+                hip: o.hip,
+                legs: Legs {
+                    left: o.legs[0].points,
+                    right: o.legs[1].points,
+                },
+                ground_y: 0.0,
+            },
+            perturbation,
         },
         metrics: Metrics {
             t: o.t,
@@ -244,7 +293,8 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
     };
     let (cmd_tx, cmd_rx) = mpsc::channel(64);
     let recording = opts.record.as_ref().map(|(n, _)| n.clone());
-    let (snap_tx, snap_rx) = watch::channel(Arc::new(snapshot(&sim, opts.rate, false, recording)));
+    let (snap_tx, snap_rx) =
+        watch::channel(Arc::new(snapshot(&sim, opts.rate, false, recording, None)));
     let (ev_tx, _) = broadcast::channel(1024);
     let events = ev_tx.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -260,6 +310,7 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
         auto_start_s: opts.auto_start_s,
         evoked: false,
         anchor: (Instant::now(), 0.0),
+        perturbation: None,
     };
     let ch = Channels {
         commands: cmd_rx,
@@ -331,6 +382,7 @@ struct Loop {
     evoked: bool,
     /// Wall time and sim time at the last change of pacing.
     anchor: (Instant, f64),
+    perturbation: Option<Perturbation>,
 }
 
 impl Loop {
@@ -345,6 +397,7 @@ impl Loop {
             Command::Impulse { body, impulse } => {
                 self.sim.impulse(&body, impulse)?;
                 self.each_logger(|l, sim| l.log_perturbation(sim, &body, impulse, None));
+                self.perturbation = Some(self.applied(body, "impulse", impulse, None));
             }
             Command::Force {
                 body,
@@ -353,6 +406,7 @@ impl Loop {
             } => {
                 self.sim.force(&body, force, duration_s)?;
                 self.each_logger(|l, sim| l.log_perturbation(sim, &body, force, Some(duration_s)));
+                self.perturbation = Some(self.applied(body, "force", force, Some(duration_s)));
             }
             Command::Pause => self.paused = true,
             Command::Resume => {
@@ -368,6 +422,7 @@ impl Loop {
                 })?;
                 self.params = params;
                 self.evoked = false;
+                self.perturbation = None;
                 self.reanchor();
             }
             Command::SetRate(rate) => {
@@ -397,6 +452,28 @@ impl Loop {
         Ok(step)
     }
 
+    fn applied(
+        &self,
+        body: String,
+        kind: &'static str,
+        vector: [f64; 2],
+        duration_s: Option<f64>,
+    ) -> Perturbation {
+        Perturbation {
+            // The body was checked when the command applied, so the point exists.
+            at: self
+                .sim
+                .push_point(&body)
+                .unwrap_or_else(|| self.sim.observe().hip),
+            body,
+            kind,
+            vector,
+            duration_s,
+            t: self.sim.time(),
+            step: self.sim.step_count(),
+        }
+    }
+
     /// Run `f` on each active Rerun logger (live stream, recording file).
     fn each_logger(&mut self, mut f: impl FnMut(&mut Logger, &Simulation)) {
         let sim = &self.sim;
@@ -411,7 +488,13 @@ impl Loop {
 
     /// Publish the current snapshot; false once nobody can read it any more.
     fn publish(&self, snapshots: &watch::Sender<Arc<Snapshot>>) -> bool {
-        let snap = snapshot(&self.sim, self.rate, self.paused, self.recording());
+        let snap = snapshot(
+            &self.sim,
+            self.rate,
+            self.paused,
+            self.recording(),
+            self.perturbation.clone(),
+        );
         snapshots.send(Arc::new(snap)).is_ok()
     }
 
