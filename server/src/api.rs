@@ -448,7 +448,8 @@ const STREAM_HZ: u64 = 30;
 
 /// Server-Sent Events: `snapshot` (the state, at most 30 Hz) and `event` (every gait or
 /// fall event). A slow client skips snapshots (only the latest is kept) and, past the
-/// broadcast buffer, events; it never holds up the simulation.
+/// broadcast buffer, events; it never holds up the simulation. The stream ends when the
+/// simulation loop stops (server shutdown).
 #[utoipa::path(get, path = "/api/stream", responses((status = 200, description = "text/event-stream: `snapshot` events (the state, <= 30 Hz) and `event` events (touch_down, lift_off, phase, fall)")))]
 async fn stream(
     State(st): State<AppState>,
@@ -471,7 +472,15 @@ async fn stream(
                 .data(serde_json::to_string(&e).expect("serialises")))
         })
     });
-    Sse::new(ticks.merge(events)).keep_alive(KeepAlive::default())
+    // End once the simulation loop has stopped (its snapshot channel closed), so that a
+    // shutdown need not wait for clients that never hang up.
+    let alive = st.live.snapshot.clone();
+    Sse::new(
+        ticks
+            .merge(events)
+            .take_while(move |_| alive.has_changed().is_ok()),
+    )
+    .keep_alive(KeepAlive::default())
 }
 
 #[utoipa::path(get, path = "/healthz", responses((status = 200, body = Object)))]

@@ -505,6 +505,9 @@ fn serve(a: ServeArgs) -> Result<()> {
         );
     }
     let stop = live.stop.clone();
+    // On a signal, stop the loop first: that ends the event streams (their snapshot
+    // channel closes), which graceful shutdown would otherwise wait for forever.
+    let stop_streams = stop.clone();
     let app = api::router(api::AppState {
         live,
         params: std::sync::Arc::new(std::sync::RwLock::new(params)),
@@ -523,7 +526,10 @@ fn serve(a: ServeArgs) -> Result<()> {
         use std::io::Write;
         let _ = std::io::stdout().flush();
         axum::serve(listener, app)
-            .with_graceful_shutdown(shutdown_signal())
+            .with_graceful_shutdown(async move {
+                shutdown_signal().await;
+                stop_streams.store(true, std::sync::atomic::Ordering::Relaxed);
+            })
             .await?;
         anyhow::Ok(())
     });
