@@ -26,6 +26,8 @@ pub struct AppState {
     /// The parameter set the simulation runs with (updated on reset).
     pub params: Arc<RwLock<ParamSet>>,
     pub recordings_dir: std::path::PathBuf,
+    /// The live Rerun stream's URL, if the server streams one.
+    pub rerun_url: Option<String>,
 }
 
 /// An API error: status, message, and the offending field if there is one.
@@ -483,6 +485,11 @@ async fn stream(
     .keep_alive(KeepAlive::default())
 }
 
+#[utoipa::path(get, path = "/api/info", responses((status = 200, description = "how to reach the server's other outputs: `rerun_url`, the live Rerun stream (null if off)", body = Object)))]
+async fn info(State(st): State<AppState>) -> Json<Value> {
+    Json(json!({"rerun_url": st.rerun_url}))
+}
+
 #[utoipa::path(get, path = "/healthz", responses((status = 200, body = Object)))]
 async fn healthz() -> Json<Value> {
     Json(json!({"ok": true}))
@@ -516,7 +523,10 @@ pub fn router(st: AppState) -> Router {
         )
         .route("/api/recordings/{name}", get(get_recording))
         .route("/api/limits", get(limits))
+        .route("/api/info", get(info))
         .route("/api/openapi.json", get(|| async { Json(openapi()) }))
+        // The dashboard: `/` and its files under `/web/`; any other route is a JSON 404.
+        .merge(crate::web::routes())
         .fallback(not_found)
         .method_not_allowed_fallback(|| async {
             ApiError::new(
@@ -541,7 +551,7 @@ async fn limits() -> Json<Value> {
         description = "Live neuromechanical cat-locomotion experiments: the Maufroy et al. (2008) leg controller on a rapier2d hind-leg rig."
     ),
     paths(
-        healthz, state, metrics, params, limits, put_psi, first_step, perturb, pause, resume,
+        healthz, info, state, metrics, params, limits, put_psi, first_step, perturb, pause, resume,
         reset, put_rate, stream
     ),
     components(schemas(PsiReq, LegReq, PerturbReq, ResetReq, RateReq, Applied, ErrorBody))

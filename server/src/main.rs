@@ -4,6 +4,7 @@
 mod api;
 mod live;
 mod rerun_log;
+mod web;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -304,6 +305,8 @@ fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
         live: l.clone(),
         params: std::sync::Arc::new(std::sync::RwLock::new(params.clone())),
         recordings_dir: dir.clone(),
+        // Nobody opens the bench's dashboard.
+        rerun_url: None,
     });
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
     let addr = listener.local_addr()?;
@@ -471,6 +474,11 @@ fn parse_range(s: &str) -> Result<Vec<f64>> {
 /// stance synergy has pushed both legs back by then.)
 const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
 
+/// Where a Rerun viewer connects to the live stream.
+fn rerun_url(port: u16) -> String {
+    format!("rerun+http://127.0.0.1:{port}/proxy")
+}
+
 fn serve(a: ServeArgs) -> Result<()> {
     let params = load_params(&a.params)?;
     if !(0.0..=1.0).contains(&a.psi) {
@@ -499,10 +507,7 @@ fn serve(a: ServeArgs) -> Result<()> {
         trace_hz: a.trace_hz,
     })?;
     if a.rerun_port != 0 {
-        eprintln!(
-            "felis: rerun stream on rerun+http://127.0.0.1:{}/proxy",
-            a.rerun_port
-        );
+        eprintln!("felis: rerun stream on {}", rerun_url(a.rerun_port));
     }
     let stop = live.stop.clone();
     // On a signal, stop the loop first: that ends the event streams (their snapshot
@@ -512,6 +517,7 @@ fn serve(a: ServeArgs) -> Result<()> {
         live,
         params: std::sync::Arc::new(std::sync::RwLock::new(params)),
         recordings_dir: a.recordings_dir.clone(),
+        rerun_url: (a.rerun_port != 0).then(|| rerun_url(a.rerun_port)),
     });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
