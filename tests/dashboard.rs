@@ -1,0 +1,420 @@
+//! The dashboard in a real headless Chromium (Debian's `chromium` and `chromium-driver`,
+//! installed by .ci/run), driven over WebDriver against the real `felis serve` on loopback.
+use fantoccini::key::Key;
+use fantoccini::{Client, ClientBuilder, Locator};
+use serde_json::{json, Value};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+/// Every wait in this test gives up after this long.
+const TIMEOUT: Duration = Duration::from_secs(20);
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A child process killed when dropped (SIGTERM, as Ctrl-C would).
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = Command::new("kill").arg(self.0.id().to_string()).status();
+        let _ = self.0.wait();
+    }
+}
+
+/// `felis serve` on a fixed loopback port (fixed so that a restart comes back on it).
+fn serve(port: u16, rec_dir: &Path) -> Proc {
+    let rerun_port = free_port().to_string();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args(["serve", "--bind", &format!("127.0.0.1:{port}")])
+        .args(["--rerun-port", &rerun_port])
+        .args(["--recordings-dir", rec_dir.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("start felis serve");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert!(line.starts_with("felis: listening on"), "{line:?}");
+    Proc(child)
+}
+
+fn call(method: &str, url: &str, body: Option<Value>) -> (u16, Value) {
+    let req = ureq::request(method, url).timeout(Duration::from_secs(10));
+    let res = match body {
+        Some(b) => req.send_json(b),
+        None => req.call(),
+    };
+    let resp = match res {
+        Ok(r) | Err(ureq::Error::Status(_, r)) => r,
+        Err(e) => panic!("{method} {url}: {e}"),
+    };
+    (resp.status(), resp.into_json().unwrap_or(Value::Null))
+}
+
+fn get(url: &str) -> Value {
+    let (s, v) = call("GET", url, None);
+    assert_eq!(s, 200, "GET {url}: {v}");
+    v
+}
+
+/// Poll `f` until it returns Some, or fail naming `what`.
+async fn until<T, F: std::future::Future<Output = Option<T>>>(
+    what: &str,
+    mut f: impl FnMut() -> F,
+) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = f().await {
+            return v;
+        }
+        assert!(start.elapsed() < TIMEOUT, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn js(c: &Client, script: &str) -> Value {
+    c.execute(script, vec![]).await.expect(script)
+}
+
+async fn text(c: &Client, css: &str) -> String {
+    c.find(Locator::Css(css))
+        .await
+        .unwrap_or_else(|e| panic!("{css}: {e}"))
+        .text()
+        .await
+        .unwrap()
+}
+
+/// chromedriver on a free port, and a WebDriver session in a fresh headless Chromium.
+async fn browser(profile: &Path) -> (Proc, Client) {
+    for bin in [CHROMIUM, CHROMEDRIVER] {
+        assert!(
+            Path::new(bin).exists(),
+            "{bin} is missing: the dashboard test needs Debian's chromium and chromium-driver \
+             (apt-get install chromium chromium-driver; .ci/run installs them)"
+        );
+    }
+    let port = free_port();
+    let driver = Proc(
+        Command::new(CHROMEDRIVER)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver"),
+    );
+    let url = format!("http://127.0.0.1:{port}");
+    until("chromedriver to listen", || async {
+        ureq::get(&format!("{url}/status")).call().ok().map(|_| ())
+    })
+    .await;
+    let mut caps = serde_json::Map::new();
+    // No sandbox: CI runs as root. The rest keeps Chromium off the (closed) network.
+    caps.insert(
+        "goog:chromeOptions".into(),
+        json!({
+            "binary": CHROMIUM,
+            "args": [
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                "--no-first-run", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync",
+                "--window-size=1400,1150",
+                format!("--user-data-dir={}", profile.display()),
+            ],
+        }),
+    );
+    let client = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&url)
+        .await
+        .expect("a WebDriver session in headless Chromium");
+    (driver, client)
+}
+
+fn out_dir() -> PathBuf {
+    // CARGO_TARGET_TMPDIR is <target>/tmp: keep the artefacts beside it, in <target>/e2e.
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("../e2e/dashboard");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_in_headless_chromium() {
+    let started = Instant::now();
+    let scratch = std::env::temp_dir().join(format!("felis-dashboard-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let rec_dir = scratch.join("recordings");
+    std::fs::create_dir_all(&rec_dir).unwrap();
+    let port = free_port();
+    let base = format!("http://127.0.0.1:{port}");
+    let mut server = serve(port, &rec_dir);
+    let (_driver, c) = browser(&scratch.join("profile")).await;
+
+    c.goto(&format!("{base}/")).await.unwrap();
+    assert_eq!(c.title().await.unwrap(), "Felis dashboard");
+    until("the stream to connect", || async {
+        (text(&c, "#conn").await == "connected").then_some(())
+    })
+    .await;
+    // Everything the page loaded came from the Felis server, and nothing failed to load.
+    let resources = js(
+        &c,
+        "return performance.getEntriesByType('resource').map(r => [r.name, r.transferSize])",
+    )
+    .await;
+    let mut page_bytes = 0;
+    for path in [
+        "/",
+        "/web/app.js",
+        "/web/style.css",
+        "/web/vendor/uplot/uPlot.iife.min.js",
+        "/web/vendor/uplot/uPlot.min.css",
+    ] {
+        let r = ureq::get(&format!("{base}{path}")).call().unwrap();
+        assert_eq!(r.header("cache-control"), Some("no-cache"));
+        page_bytes += r.into_string().unwrap().len();
+    }
+    for r in resources.as_array().unwrap() {
+        let name = r[0].as_str().unwrap();
+        assert!(name.starts_with(&base), "the page fetched {name}");
+    }
+    assert_eq!(
+        js(&c, "return typeof uPlot").await,
+        "function",
+        "uPlot loaded"
+    );
+    // Unknown API routes are still JSON 404s next to the page's routes.
+    let (s, v) = call("GET", &format!("{base}/api/nope"), None);
+    assert_eq!((s, v["error"].as_str()), (404, Some("no such route")));
+
+    // The Rerun link names the server's live stream.
+    let rerun_url = get(&format!("{base}/api/info"))["rerun_url"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let cmd = until("the Rerun instructions", || async {
+        let t = text(&c, "#rerun").await;
+        t.contains("rerun --connect").then_some(t)
+    })
+    .await;
+    assert!(cmd.contains(&rerun_url), "{cmd}");
+
+    // Walking: per leg an NPG phase and the active synergies.
+    let walking = until("the model to walk", || async {
+        let s = get(&format!("{base}/api/state"));
+        (s["t"].as_f64().unwrap() > 2.0).then_some(s)
+    })
+    .await;
+    assert_eq!(walking["fallen"], false);
+    for leg in ["left", "right"] {
+        let phase = text(&c, &format!("#ls-{leg} .phase")).await;
+        assert!(phase == "E" || phase == "F", "{leg} phase {phase:?}");
+        let syn = text(&c, &format!("#ls-{leg} .syn")).await;
+        assert!(
+            syn.split(' ')
+                .all(|s| ["LO", "SW", "TD", "ST", "–"].contains(&s)),
+            "{leg} synergies {syn:?}"
+        );
+    }
+
+    // The Psi slider, moved with the keyboard: 10 steps of 0.01 from 0.25.
+    let psi0 = walking["psi"].as_f64().unwrap();
+    let slider = c.find(Locator::Id("psi")).await.unwrap();
+    for _ in 0..10 {
+        slider.send_keys(&Key::Right).await.unwrap();
+    }
+    let want = psi0 + 0.10;
+    until("the server's Psi to follow the slider", || async {
+        let p = get(&format!("{base}/api/state"))["psi"].as_f64().unwrap();
+        ((p - want).abs() < 1e-9).then_some(())
+    })
+    .await;
+    assert_eq!(text(&c, "#psi-value").await, format!("{want:.2}"));
+
+    // A push on the pelvis with an edited impulse; the server reports it in the state,
+    // and the page's log shows the step it applied at.
+    let impulse = c.find(Locator::Id("impulse")).await.unwrap();
+    impulse.clear().await.unwrap();
+    impulse.send_keys("0.4").await.unwrap();
+    c.find(Locator::Css("[data-push=forward]"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let p = until("the server to report the push", || async {
+        let p = get(&format!("{base}/api/state"))["perturbation"].clone();
+        (!p.is_null()).then_some(p)
+    })
+    .await;
+    assert_eq!(p["body"], "pelvis");
+    assert_eq!(p["kind"], "impulse");
+    assert_eq!(p["vector"], json!([0.4, 0.0]));
+    let step = p["step"].as_u64().unwrap();
+    until("the page to log the push", || async {
+        text(&c, "#log")
+            .await
+            .contains(&format!(
+                "push pelvis forward, 0.4 N s: applied at step {step}"
+            ))
+            .then_some(())
+    })
+    .await;
+
+    // A bad input is shown, with the server's message, until dismissed.
+    let name = c.find(Locator::Id("rec-name")).await.unwrap();
+    name.clear().await.unwrap();
+    name.send_keys("../x").await.unwrap();
+    c.find(Locator::Id("rec-start"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let err = until("the error to show", || async {
+        let t = text(&c, "#errors").await;
+        (!t.is_empty()).then_some(t)
+    })
+    .await;
+    assert!(
+        err.contains("422") && err.contains("field: name") && err.contains("1-64 characters"),
+        "{err}"
+    );
+    c.find(Locator::Css("#errors .error button"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    assert_eq!(text(&c, "#errors").await, "");
+
+    // Record for a moment, stop, and find it in the list with a download link.
+    name.clear().await.unwrap();
+    name.send_keys("dash_walk").await.unwrap();
+    c.find(Locator::Id("rec-start"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until("the server to record", || async {
+        let s = get(&format!("{base}/api/state"));
+        (s["recording"] == "dash_walk").then_some(())
+    })
+    .await;
+    until("the list to show it in progress", || async {
+        text(&c, "#recordings")
+            .await
+            .contains("dash_walk (recording")
+            .then_some(())
+    })
+    .await;
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    c.find(Locator::Id("rec-stop"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let link = until("the download link", || async {
+        c.find(Locator::Css(
+            "#recordings a[href='/api/recordings/dash_walk']",
+        ))
+        .await
+        .ok()
+    })
+    .await;
+    let href = link.prop("href").await.unwrap().unwrap();
+    let rrd = ureq::get(&href).call().unwrap();
+    assert_eq!(rrd.header("content-type"), Some("application/octet-stream"));
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut rrd.into_reader(), &mut bytes).unwrap();
+    assert!(bytes.len() > 1000, "{} bytes", bytes.len());
+    let listed = get(&format!("{base}/api/recordings"));
+    assert_eq!(listed["recordings"][0]["name"], "dash_walk", "{listed}");
+    assert_eq!(listed["current"], Value::Null);
+
+    // The stick figure is being redrawn: its pixels change.
+    let grab = "return document.getElementById('figure').toDataURL()";
+    let a = js(&c, grab).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let b = js(&c, grab).await;
+    assert_ne!(a, b, "the canvas did not change in 300 ms");
+
+    // The gait table fills in, and the plots have data.
+    until("the gait table", || async {
+        let row = text(&c, "#m-left").await;
+        let cells: Vec<&str> = row.split_whitespace().collect();
+        (cells.len() == 8 && cells[1].parse::<u32>().is_ok_and(|n| n > 0)).then_some(())
+    })
+    .await;
+    // Let the scrolling plots fill a few seconds before the picture.
+    until("5 s of plotted data", || async {
+        let span = js(
+            &c,
+            "return buf.t.length ? buf.t[buf.t.length - 1] - buf.t[0] : 0",
+        )
+        .await;
+        (span.as_f64().unwrap() > 5.0).then_some(())
+    })
+    .await;
+    // The page counts the snapshots it receives each second (the server sends 30 Hz).
+    let rate = until("a second of stream", || async {
+        let hz = js(&c, "return streamHz").await.as_f64().unwrap();
+        (hz > 0.0).then_some(hz)
+    })
+    .await;
+    assert!(rate > 15.0, "snapshots seen at {rate:.1} Hz");
+    let png = c.screenshot().await.unwrap();
+    let shot = out_dir().join("dashboard.png");
+    std::fs::write(&shot, &png).unwrap();
+    assert!(png.starts_with(b"\x89PNG"), "a PNG");
+
+    // The fall banner is hidden while walking.
+    assert_eq!(
+        js(&c, "return document.getElementById('fallen').hidden").await,
+        true
+    );
+
+    // Restart the server on the same port: the page reconnects by itself, no reload.
+    drop(server);
+    until("the page to notice", || async {
+        text(&c, "#conn")
+            .await
+            .starts_with("disconnected")
+            .then_some(())
+    })
+    .await;
+    server = serve(port, &rec_dir);
+    until("the page to reconnect", || async {
+        (text(&c, "#conn").await == "connected").then_some(())
+    })
+    .await;
+    // A fresh run: simulated time started again, and the page follows it.
+    until("the page to show the new run", || async {
+        let t = js(&c, "return latest.t").await.as_f64().unwrap();
+        let now = get(&format!("{base}/api/state"))["t"].as_f64().unwrap();
+        (t <= now && now < 5.0).then_some(())
+    })
+    .await;
+
+    c.close().await.unwrap();
+    drop(server);
+    eprintln!(
+        "dashboard test: {:.1} s; page {page_bytes} bytes; stream seen at {rate:.1} Hz; screenshot {}",
+        started.elapsed().as_secs_f64(),
+        shot.display()
+    );
+    let _ = std::fs::remove_dir_all(&scratch);
+}
