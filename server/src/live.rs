@@ -541,6 +541,8 @@ fn run(mut lp: Loop, ch: Channels) {
         stop,
     } = ch;
     let mut last_publish = Instant::now();
+    // Steps taken since the last publish.
+    let mut unpublished = false;
     loop {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             if let Some((_, logger)) = lp.file_log.take() {
@@ -585,12 +587,16 @@ fn run(mut lp: Loop, ch: Channels) {
                 lp.each_logger(|l, sim| l.log(sim, &evs));
             }
         }
-        // Commands published already; otherwise only new steps change the state.
-        if n > 0 && last_publish.elapsed() >= PUBLISH_EVERY {
+        // Commands published already; otherwise only new steps change the state. Steps
+        // left unpublished are published once due even if no more follow (after a fall the
+        // loop stops stepping, and the fallen state must still reach the clients).
+        unpublished |= n > 0;
+        if unpublished && last_publish.elapsed() >= PUBLISH_EVERY {
             if !lp.publish(&snapshots) {
                 return;
             }
             last_publish = Instant::now();
+            unpublished = false;
         }
         if n == 0 {
             std::thread::sleep(Duration::from_millis(1));
