@@ -381,11 +381,43 @@ async fn dashboard_in_headless_chromium() {
     std::fs::write(&shot, &png).unwrap();
     assert!(png.starts_with(b"\x89PNG"), "a PNG");
 
-    // The fall banner is hidden while walking.
-    assert_eq!(
-        js(&c, "return document.getElementById('fallen').hidden").await,
-        true
+    // A fall (pressed down hard through the API): the banner says so; its Reset button
+    // starts a new run and the banner goes.
+    let hidden = "return document.getElementById('fallen').hidden";
+    assert_eq!(js(&c, hidden).await, true, "no banner while walking");
+    let (s, v) = call(
+        "POST",
+        &format!("{base}/api/perturb"),
+        Some(json!({"body": "pelvis", "force": [0.0, -50.0], "duration_s": 1.0})),
     );
+    assert_eq!(s, 200, "{v}");
+    let banner = until("the fall banner", || async {
+        let t = text(&c, "#fallen").await;
+        (js(&c, hidden).await == false).then_some(t)
+    })
+    .await;
+    assert!(
+        banner.contains("The model has fallen") && banner.contains("hip_too_low"),
+        "{banner}"
+    );
+    std::fs::write(
+        out_dir().join("dashboard-fallen.png"),
+        c.screenshot().await.unwrap(),
+    )
+    .unwrap();
+    c.find(Locator::Id("fallen-reset"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until("the banner to go", || async {
+        (js(&c, hidden).await == true).then_some(())
+    })
+    .await;
+    let s = get(&format!("{base}/api/state"));
+    assert_eq!(s["fallen"], false, "{s}");
+    assert!(s["t"].as_f64().unwrap() < 5.0, "a new run: {s}");
 
     // Restart the server on the same port: the page reconnects by itself, no reload.
     drop(server);
