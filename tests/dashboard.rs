@@ -87,13 +87,20 @@ async fn js(c: &Client, script: &str) -> Value {
     c.execute(script, vec![]).await.expect(script)
 }
 
+/// An element's rendered text, in one script call: parts of the page are re-rendered as
+/// data comes, so an element found by one call can be stale by the next.
 async fn text(c: &Client, css: &str) -> String {
-    c.find(Locator::Css(css))
+    let v = c
+        .execute(
+            "const e = document.querySelector(arguments[0]); return e ? e.innerText : null",
+            vec![json!(css)],
+        )
         .await
-        .unwrap_or_else(|e| panic!("{css}: {e}"))
-        .text()
-        .await
-        .unwrap()
+        .unwrap();
+    v.as_str()
+        .unwrap_or_else(|| panic!("no element {css}"))
+        .trim()
+        .to_string()
 }
 
 /// chromedriver on a free port, and a WebDriver session in a fresh headless Chromium.
@@ -327,15 +334,18 @@ async fn dashboard_in_headless_chromium() {
         .click()
         .await
         .unwrap();
-    let link = until("the download link", || async {
-        c.find(Locator::Css(
-            "#recordings a[href='/api/recordings/dash_walk']",
-        ))
-        .await
-        .ok()
+    // One script call: the list is re-rendered on each refresh, so a found element can go
+    // stale before a second call reads it.
+    let href = until("the download link", || async {
+        let v = js(
+            &c,
+            "const a = document.querySelector(\"#recordings a[href='/api/recordings/dash_walk']\");
+             return a ? a.href : null",
+        )
+        .await;
+        v.as_str().map(str::to_string)
     })
     .await;
-    let href = link.prop("href").await.unwrap().unwrap();
     let rrd = ureq::get(&href).call().unwrap();
     assert_eq!(rrd.header("content-type"), Some("application/octet-stream"));
     let mut bytes = Vec::new();

@@ -127,7 +127,10 @@ $("rec-stop").onclick = async () => {
   if (await command("recording stopped", "DELETE", "/api/recordings/current")) refreshRecordings();
 };
 
+let recordingsAsked = 0;
 async function refreshRecordings() {
+  // Refreshes can overlap (a command's reply, a snapshot): only the latest one renders.
+  const ask = ++recordingsAsked;
   let r;
   try {
     r = await api("GET", "/api/recordings");
@@ -135,6 +138,7 @@ async function refreshRecordings() {
     showError(e);
     return;
   }
+  if (ask !== recordingsAsked) return;
   const ul = $("recordings");
   ul.replaceChildren();
   for (const rec of r.recordings) {
