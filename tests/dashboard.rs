@@ -279,6 +279,40 @@ async fn dashboard_in_headless_chromium() {
     })
     .await;
 
+    // Pause, resume and the rate, each seen by the server.
+    let state = || get(&format!("{base}/api/state"));
+    c.find(Locator::Id("pause"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until("the server to pause", || async {
+        (state()["paused"] == true).then_some(())
+    })
+    .await;
+    c.find(Locator::Id("resume"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until("the server to resume", || async {
+        (state()["paused"] == false).then_some(())
+    })
+    .await;
+    let rate = c.find(Locator::Id("rate")).await.unwrap();
+    rate.select_by_value("2").await.unwrap();
+    until("rate 2", || async {
+        (state()["rate"] == 2.0).then_some(())
+    })
+    .await;
+    rate.select_by_value("1").await.unwrap();
+    until("rate 1", || async {
+        (state()["rate"] == 1.0).then_some(())
+    })
+    .await;
+
     // A bad input is shown, with the server's message, until dismissed.
     let name = c.find(Locator::Id("rec-name")).await.unwrap();
     name.clear().await.unwrap();
