@@ -28,6 +28,8 @@ pub struct AppState {
     pub recordings_dir: std::path::PathBuf,
     /// With a token, every mutating request and the stream need `Authorization: Bearer`.
     pub token: Option<Arc<str>>,
+    /// The live Rerun stream's URL, if the server streams one.
+    pub rerun_url: Option<String>,
 }
 
 /// An API error: status, message, and the offending field if there is one.
@@ -489,7 +491,8 @@ const STREAM_HZ: u64 = 30;
 
 /// Server-Sent Events: `snapshot` (the state, at most 30 Hz) and `event` (every gait or
 /// fall event). A slow client skips snapshots (only the latest is kept) and, past the
-/// broadcast buffer, events; it never holds up the simulation.
+/// broadcast buffer, events; it never holds up the simulation. The stream ends when the
+/// simulation loop stops (server shutdown).
 #[utoipa::path(get, path = "/api/stream", responses((status = 200, description = "text/event-stream: `snapshot` events (the state, <= 30 Hz) and `event` events (touch_down, lift_off, phase, fall)")))]
 async fn stream(
     State(st): State<AppState>,
@@ -512,7 +515,20 @@ async fn stream(
                 .data(serde_json::to_string(&e).expect("serialises")))
         })
     });
-    Sse::new(ticks.merge(events)).keep_alive(KeepAlive::default())
+    // End once the simulation loop has stopped (its snapshot channel closed), so that a
+    // shutdown need not wait for clients that never hang up.
+    let alive = st.live.snapshot.clone();
+    Sse::new(
+        ticks
+            .merge(events)
+            .take_while(move |_| alive.has_changed().is_ok()),
+    )
+    .keep_alive(KeepAlive::default())
+}
+
+#[utoipa::path(get, path = "/api/info", responses((status = 200, description = "how to reach the server's other outputs: `rerun_url`, the live Rerun stream (null if off)", body = Object)))]
+async fn info(State(st): State<AppState>) -> Json<Value> {
+    Json(json!({"rerun_url": st.rerun_url}))
 }
 
 #[utoipa::path(get, path = "/healthz", responses((status = 200, body = Object)))]
@@ -548,7 +564,10 @@ pub fn router(st: AppState) -> Router {
         )
         .route("/api/recordings/{name}", get(get_recording))
         .route("/api/limits", get(limits))
+        .route("/api/info", get(info))
         .route("/api/openapi.json", get(|| async { Json(openapi()) }))
+        // The dashboard: `/` and its files under `/web/`; any other route is a JSON 404.
+        .merge(crate::web::routes())
         .fallback(not_found)
         .method_not_allowed_fallback(|| async {
             ApiError::new(
@@ -577,7 +596,7 @@ async fn limits() -> Json<Value> {
         description = "Live neuromechanical cat-locomotion experiments: the Maufroy et al. (2008) leg controller on a rapier2d hind-leg rig."
     ),
     paths(
-        healthz, state, metrics, params, limits, put_psi, first_step, perturb, pause, resume,
+        healthz, info, state, metrics, params, limits, put_psi, first_step, perturb, pause, resume,
         reset, put_rate, stream
     ),
     components(schemas(PsiReq, LegReq, PerturbReq, ResetReq, RateReq, Applied, ErrorBody))

@@ -118,6 +118,39 @@ pub struct State {
     pub support_speed: f64,
     pub params: String,
     pub legs: Legs<LegState>,
+    pub figure: Figure,
+    /// The last perturbation applied since the start or the last reset.
+    pub perturbation: Option<Perturbation>,
+}
+
+/// The stick figure as the dashboard's canvas draws it (m, world: x forward, y up), the
+/// same points the Rerun logger draws.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figure {
+    /// The front support's hinge, where the spine rides on its wheels.
+    pub support: [f64; 2],
+    /// The hip, at the back of the pelvis: the trunk is the line support -> hip.
+    pub hip: [f64; 2],
+    /// Hip, knee, ankle and toe of each leg.
+    pub legs: Legs<[[f64; 2]; 4]>,
+    /// The ground's height (the rig's frame puts it at y = 0).
+    pub ground_y: f64,
+}
+
+/// A perturbation as applied, so clients (the dashboard's arrow, tests) can see it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Perturbation {
+    pub body: String,
+    /// `impulse` (N s) or `force` (N).
+    pub kind: &'static str,
+    pub vector: [f64; 2],
+    /// A force's duration (s); none for an impulse.
+    pub duration_s: Option<f64>,
+    /// Simulated time and step at which it applied.
+    pub t: f64,
+    pub step: u64,
+    /// The point it acts at (m, world) when it applied.
+    pub at: [f64; 2],
 }
 
 /// Gait metrics so far, as `GET /api/metrics` returns them.
@@ -205,7 +238,13 @@ fn leg_state(o: &felis_sim::Observation, l: usize) -> LegState {
     }
 }
 
-fn snapshot(sim: &Simulation, rate: Rate, paused: bool, recording: Option<String>) -> Snapshot {
+fn snapshot(
+    sim: &Simulation,
+    rate: Rate,
+    paused: bool,
+    recording: Option<String>,
+    perturbation: Option<Perturbation>,
+) -> Snapshot {
     let o = sim.observe();
     let g = sim.gait();
     let f = experiment::figures(sim, METRICS_SINCE_S.min(sim.time()), sim.time());
@@ -230,6 +269,16 @@ fn snapshot(sim: &Simulation, rate: Rate, paused: bool, recording: Option<String
                 left: leg_state(&o, 0),
                 right: leg_state(&o, 1),
             },
+            figure: Figure {
+                support: [o.support.x, o.support.y],
+                hip: o.hip,
+                legs: Legs {
+                    left: o.legs[0].points,
+                    right: o.legs[1].points,
+                },
+                ground_y: 0.0,
+            },
+            perturbation,
         },
         metrics: Metrics {
             t: o.t,
@@ -283,6 +332,7 @@ impl Loop {
             evoked: false,
             anchor: (Instant::now(), 0.0),
             min_free_bytes: opts.min_free_bytes,
+            perturbation: None,
         })
     }
 }
@@ -386,6 +436,7 @@ struct Loop {
     /// Wall time and sim time at the last change of pacing.
     anchor: (Instant, f64),
     min_free_bytes: u64,
+    perturbation: Option<Perturbation>,
 }
 
 impl Loop {
@@ -397,7 +448,10 @@ impl Loop {
                 self.sim.first_step(leg);
                 self.evoked = true;
             }
-            Command::Push { body, push } => self.sim.push(&body, push)?,
+            Command::Push { body, push } => {
+                self.sim.push(&body, push)?;
+                self.perturbation = Some(self.applied(body, push));
+            }
             Command::Pause => self.paused = true,
             Command::Resume => {
                 self.paused = false;
@@ -412,6 +466,7 @@ impl Loop {
                 })?;
                 self.params = params;
                 self.evoked = false;
+                self.perturbation = None;
                 self.reanchor();
             }
             Command::SetRate(rate) => {
@@ -443,6 +498,26 @@ impl Loop {
         Ok(step)
     }
 
+    fn applied(&self, body: String, push: Push) -> Perturbation {
+        let (kind, vector, duration_s) = match push {
+            Push::Impulse { impulse } => ("impulse", impulse, None),
+            Push::Force { force, duration_s } => ("force", force, Some(duration_s)),
+        };
+        Perturbation {
+            // The body was checked when the command applied, so the point exists.
+            at: self
+                .sim
+                .push_point(&body)
+                .unwrap_or_else(|| self.sim.observe().hip),
+            body,
+            kind,
+            vector,
+            duration_s,
+            t: self.sim.time(),
+            step: self.sim.step_count(),
+        }
+    }
+
     /// Run `f` on each active Rerun logger (live stream, recording file).
     fn each_logger(&mut self, mut f: impl FnMut(&mut Logger, &Simulation)) {
         let sim = &self.sim;
@@ -456,7 +531,13 @@ impl Loop {
     }
 
     fn snapshot(&self) -> Snapshot {
-        snapshot(&self.sim, self.rate, self.paused, self.recording())
+        snapshot(
+            &self.sim,
+            self.rate,
+            self.paused,
+            self.recording(),
+            self.perturbation.clone(),
+        )
     }
 
     /// Publish the current snapshot; false once nobody can read it any more.
@@ -528,6 +609,8 @@ fn run(mut lp: Loop, ch: Channels) {
         stop,
     } = ch;
     let mut last_publish = Instant::now();
+    // Steps taken since the last publish.
+    let mut unpublished = false;
     loop {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             if let Some((_, logger)) = lp.file_log.take() {
@@ -556,12 +639,16 @@ fn run(mut lp: Loop, ch: Channels) {
         }
         let n = lp.due();
         lp.advance(n, &events);
-        // Commands published already; otherwise only new steps change the state.
-        if n > 0 && last_publish.elapsed() >= PUBLISH_EVERY {
+        // Commands published already; otherwise only new steps change the state. Steps
+        // left unpublished are published once due even if no more follow (after a fall the
+        // loop stops stepping, and the fallen state must still reach the clients).
+        unpublished |= n > 0;
+        if unpublished && last_publish.elapsed() >= PUBLISH_EVERY {
             if !lp.publish(&snapshots) {
                 return;
             }
             last_publish = Instant::now();
+            unpublished = false;
         }
         if n == 0 {
             std::thread::sleep(Duration::from_millis(1));

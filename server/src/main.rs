@@ -6,6 +6,7 @@ mod live;
 mod plot;
 mod report;
 mod rerun_log;
+mod web;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -377,6 +378,8 @@ fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
         params: std::sync::Arc::new(std::sync::RwLock::new(params.clone())),
         recordings_dir: dir.clone(),
         token: None,
+        // Nobody opens the bench's dashboard.
+        rerun_url: None,
     });
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
     let addr = listener.local_addr()?;
@@ -557,6 +560,11 @@ fn parse_range(s: &str) -> Result<Vec<f64>> {
 /// stance synergy has pushed both legs back by then.)
 const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
 
+/// Where a Rerun viewer connects to the live stream.
+fn rerun_url(port: u16) -> String {
+    format!("rerun+http://127.0.0.1:{port}/proxy")
+}
+
 fn serve(a: ServeArgs) -> Result<()> {
     check_access(&a.bind, a.token.as_deref())?;
     let params = load_params(&a.params)?;
@@ -590,17 +598,18 @@ fn serve(a: ServeArgs) -> Result<()> {
         min_free_bytes: a.min_free_mb << 20,
     })?;
     if a.rerun_port != 0 {
-        eprintln!(
-            "felis: rerun stream on rerun+http://127.0.0.1:{}/proxy",
-            a.rerun_port
-        );
+        eprintln!("felis: rerun stream on {}", rerun_url(a.rerun_port));
     }
     let stop = live.stop.clone();
+    // On a signal, stop the loop first: that ends the event streams (their snapshot
+    // channel closes), which graceful shutdown would otherwise wait for forever.
+    let stop_streams = stop.clone();
     let app = api::router(api::AppState {
         live,
         params: std::sync::Arc::new(std::sync::RwLock::new(params)),
         recordings_dir: a.recordings_dir.clone(),
         token: a.token.as_deref().map(std::sync::Arc::from),
+        rerun_url: (a.rerun_port != 0).then(|| rerun_url(a.rerun_port)),
     });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -615,7 +624,10 @@ fn serve(a: ServeArgs) -> Result<()> {
         use std::io::Write;
         let _ = std::io::stdout().flush();
         axum::serve(listener, app)
-            .with_graceful_shutdown(shutdown_signal())
+            .with_graceful_shutdown(async move {
+                shutdown_signal().await;
+                stop_streams.store(true, std::sync::atomic::Ordering::Relaxed);
+            })
             .await?;
         anyhow::Ok(())
     });
