@@ -16,8 +16,22 @@ const ARROW_M = { impulse: 0.1, force: 0.004 };
 
 /** Every request goes through here (one place to add an auth header). Resolves to the
  *  parsed JSON; rejects with the server's error message and field on a 4xx/5xx. */
+/** The server's access token, asked once when the server needs one (see /api/info). */
+let token = sessionStorage.getItem("felis-token");
+
+async function ensureToken() {
+  if (token) return;
+  const res = await fetch("/api/info").catch(() => null);
+  const info = res && res.ok ? await res.json() : null;
+  if (info && info.token_required) {
+    token = window.prompt("This Felis server needs its access token:") || null;
+    if (token) sessionStorage.setItem("felis-token", token);
+  }
+}
+
 async function api(method, path, body) {
   const init = { method, headers: {} };
+  if (token) init.headers["Authorization"] = `Bearer ${token}`;
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);
@@ -34,6 +48,12 @@ async function api(method, path, body) {
     data = text ? JSON.parse(text) : null;
   } catch (_) {
     // Not JSON: the raw text is reported below.
+  }
+  if (res.status === 401) {
+    // A wrong or missing token: ask again at the next request.
+    token = null;
+    sessionStorage.removeItem("felis-token");
+    ensureToken();
   }
   if (!res.ok) {
     const msg = data && data.error ? data.error : text || res.statusText;
@@ -458,9 +478,11 @@ function setConnected(ok) {
   el.className = ok ? "pill ok" : "pill bad";
 }
 
-function connect() {
+async function connect() {
   if (es) es.close();
-  es = new EventSource("/api/stream");
+  await ensureToken();
+  // EventSource cannot send headers: the stream takes the token as a query parameter.
+  es = new EventSource(token ? `/api/stream?access_token=${encodeURIComponent(token)}` : "/api/stream");
   es.onopen = () => {
     setConnected(true);
     lastSnapshotAt = Date.now();

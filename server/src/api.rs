@@ -526,9 +526,9 @@ async fn stream(
     .keep_alive(KeepAlive::default())
 }
 
-#[utoipa::path(get, path = "/api/info", responses((status = 200, description = "how to reach the server's other outputs: `rerun_url`, the live Rerun stream (null if off)", body = Object)))]
+#[utoipa::path(get, path = "/api/info", responses((status = 200, description = "how to reach the server's other outputs: `rerun_url`, the live Rerun stream (null if off); `token_required`, whether mutating requests and the stream need a bearer token", body = Object)))]
 async fn info(State(st): State<AppState>) -> Json<Value> {
-    Json(json!({"rerun_url": st.rerun_url}))
+    Json(json!({"rerun_url": st.rerun_url, "token_required": st.token.is_some()}))
 }
 
 #[utoipa::path(get, path = "/healthz", responses((status = 200, body = Object)))]

@@ -1,0 +1,136 @@
+//! What the end-to-end tests share: the real `felis serve` on an ephemeral loopback
+//! port, HTTP calls, temporary folders, and the real `rerun` CLI.
+#![allow(dead_code)] // each test file uses a part
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+pub struct Server {
+    pub child: Child,
+    pub base: String,
+}
+
+impl Server {
+    pub fn start(args: &[&str]) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
+            .args(["serve", "--bind", "127.0.0.1:0"])
+            .args(args)
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start felis serve");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let base = line
+            .trim()
+            .strip_prefix("felis: listening on ")
+            .unwrap_or_else(|| panic!("unexpected first line: {line:?}"))
+            .to_string();
+        Server { child, base }
+    }
+
+    pub fn call(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
+        let req =
+            ureq::request(method, &format!("{}{path}", self.base)).timeout(Duration::from_secs(10));
+        let res = match body {
+            Some(b) => req.set("Content-Type", "application/json").send_string(b),
+            None => req.call(),
+        };
+        let resp = match res {
+            Ok(r) => r,
+            Err(ureq::Error::Status(_, r)) => r,
+            Err(e) => panic!("{method} {path}: {e}"),
+        };
+        let status = resp.status();
+        let text = resp.into_string().unwrap();
+        let v = serde_json::from_str(&text)
+            .unwrap_or_else(|_| panic!("{method} {path}: not JSON: {text}"));
+        (status, v)
+    }
+
+    pub fn get(&self, path: &str) -> Value {
+        let (s, v) = self.call("GET", path, None);
+        assert_eq!(s, 200, "GET {path}: {v}");
+        v
+    }
+
+    pub fn ok(&self, method: &str, path: &str, body: Value) -> Value {
+        let (s, v) = self.call(method, path, Some(&body.to_string()));
+        assert_eq!(s, 200, "{method} {path} {body}: {v}");
+        v
+    }
+
+    /// Wait until simulated time passes `t` (s).
+    pub fn wait_sim(&self, t: f64) -> Value {
+        let start = Instant::now();
+        loop {
+            let s = self.get("/api/state");
+            if s["t"].as_f64().unwrap() >= t {
+                return s;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "simulation stalled at {s}"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Mean forward speed over the next `secs` simulated seconds.
+    pub fn speed_over(&self, secs: f64) -> f64 {
+        let a = self.get("/api/state");
+        let b = self.wait_sim(a["t"].as_f64().unwrap() + secs);
+        (b["support_x"].as_f64().unwrap() - a["support_x"].as_f64().unwrap())
+            / (b["t"].as_f64().unwrap() - a["t"].as_f64().unwrap())
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .arg(self.child.id().to_string())
+            .status();
+        let _ = self.child.wait();
+    }
+}
+
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+pub fn temp_dir(tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("felis-e2e-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+pub fn rerun_cli(args: &[&str]) -> (bool, String) {
+    let out = Command::new("rerun")
+        .args(args)
+        .output()
+        .expect("the `rerun` CLI (pip install rerun-sdk==0.36.3) must be on PATH");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), text)
+}
+
+pub fn verify(path: &std::path::Path) {
+    let (ok, text) = rerun_cli(&["rrd", "verify", path.to_str().unwrap()]);
+    // An empty or junk file passes with "0 files verified": require exactly one.
+    assert!(
+        ok && text.contains("1 file verified"),
+        "rerun rrd verify {}: {text}",
+        path.display()
+    );
+}

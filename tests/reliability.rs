@@ -1,0 +1,281 @@
+//! Reliability and access: the real `felis serve` under hostile input, faults, signals
+//! and access rules (issue "Reliability and security of the server").
+mod common;
+use common::*;
+use serde_json::json;
+use std::process::Command;
+use std::time::Duration;
+
+const TOKEN: &str = "test-token-0123456789";
+
+fn with_auth(method: &str, url: &str, auth: Option<&str>) -> ureq::Request {
+    let r = ureq::request(method, url).timeout(Duration::from_secs(10));
+    match auth {
+        Some(a) => r.set("Authorization", a),
+        None => r,
+    }
+}
+
+fn status(res: Result<ureq::Response, ureq::Error>) -> (u16, Option<ureq::Response>) {
+    match res {
+        Ok(r) => (r.status(), Some(r)),
+        Err(ureq::Error::Status(s, r)) => (s, Some(r)),
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[test]
+fn a_token_guards_mutations_and_the_stream() {
+    let srv = Server::start(&["--rerun-port", "0", "--token", TOKEN]);
+    let url = |p: &str| format!("{}{p}", srv.base);
+    // Reading is open; the dashboard learns that a token is needed.
+    assert_eq!(srv.get("/api/info")["token_required"], true);
+    srv.get("/api/state");
+    let body = r#"{"psi": 0.3}"#;
+    for auth in [
+        None,
+        Some("Bearer wrong-token-0123456789"),
+        Some(TOKEN),
+        Some("Basic x"),
+    ] {
+        let (code, r) = status(with_auth("PUT", &url("/api/psi"), auth).send_string(body));
+        assert_eq!(code, 401, "{auth:?}");
+        let r = r.unwrap();
+        assert_eq!(r.header("WWW-Authenticate"), Some("Bearer"));
+        let v: serde_json::Value = serde_json::from_str(&r.into_string().unwrap()).unwrap();
+        assert_eq!(v["field"], "Authorization", "{v}");
+    }
+    let bearer = format!("Bearer {TOKEN}");
+    let (code, _) = status(with_auth("PUT", &url("/api/psi"), Some(&bearer)).send_string(body));
+    assert_eq!(code, 200);
+    assert_eq!(srv.get("/api/state")["psi"], 0.3);
+    // Every mutating route is guarded, unknown ones too (nothing to probe without it).
+    for (m, p) in [
+        ("POST", "/api/pause"),
+        ("POST", "/api/reset"),
+        ("POST", "/api/recordings"),
+        ("DELETE", "/api/recordings/current"),
+        ("PUT", "/api/rate"),
+        ("POST", "/api/perturb"),
+        ("POST", "/api/first-step"),
+        ("POST", "/api/nonesuch"),
+    ] {
+        let (code, _) = status(with_auth(m, &url(p), None).send_string("{}"));
+        assert_eq!(code, 401, "{m} {p}");
+    }
+    // The stream: header or, for EventSource, the query parameter.
+    let (code, _) = status(with_auth("GET", &url("/api/stream"), None).call());
+    assert_eq!(code, 401);
+    let (code, _) = status(with_auth("GET", &url("/api/stream?access_token=nope"), None).call());
+    assert_eq!(code, 401);
+    let (code, r) = status(
+        with_auth(
+            "GET",
+            &url(&format!("/api/stream?access_token={TOKEN}")),
+            None,
+        )
+        .call(),
+    );
+    assert_eq!(code, 200);
+    let mut first = [0u8; 64];
+    std::io::Read::read(&mut r.unwrap().into_reader(), &mut first).unwrap();
+    assert!(String::from_utf8_lossy(&first).contains("event:"));
+}
+
+#[test]
+fn binding_off_loopback_needs_a_long_enough_token() {
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_felis"))
+            .args(["serve", "--rerun-port", "0"])
+            .args(args)
+            .env_remove("FELIS_TOKEN")
+            .output()
+            .unwrap()
+    };
+    let out = run(&["--bind", "0.0.0.0:0"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not loopback") && err.contains("--token"),
+        "{err}"
+    );
+    let out = run(&["--bind", "127.0.0.1:0", "--token", "short"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("at least 16"));
+}
+
+#[test]
+fn a_recording_folder_that_cannot_take_it_is_a_clear_error_and_the_loop_goes_on() {
+    let dir = temp_dir("storage");
+    // A regular file where the folder should be: nothing can be created in it (even by
+    // root, unlike a read-only folder).
+    let not_a_dir = dir.join("file");
+    std::fs::write(&not_a_dir, b"x").unwrap();
+    let srv = Server::start(&[
+        "--rate",
+        "max",
+        "--rerun-port",
+        "0",
+        "--recordings-dir",
+        not_a_dir.to_str().unwrap(),
+    ]);
+    let (code, v) = srv.call("POST", "/api/recordings", Some(r#"{"name": "r1"}"#));
+    assert_eq!(code, 507, "{v}");
+    assert!(
+        v["error"].as_str().unwrap().contains("cannot record"),
+        "{v}"
+    );
+    let t = srv.get("/api/state")["t"].as_f64().unwrap();
+    srv.wait_sim(t + 1.0);
+    assert_eq!(srv.get("/api/state")["recording"], serde_json::Value::Null);
+    drop(srv);
+    // Too little free space (a threshold no disk meets).
+    let srv = Server::start(&[
+        "--rerun-port",
+        "0",
+        "--recordings-dir",
+        dir.join("rec").to_str().unwrap(),
+        "--min-free-mb",
+        "1000000000",
+    ]);
+    let (code, v) = srv.call("POST", "/api/recordings", Some(r#"{"name": "r2"}"#));
+    assert_eq!(code, 507, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("MB free"), "{v}");
+}
+
+#[test]
+fn bodies_are_size_limited() {
+    let srv = Server::start(&["--rerun-port", "0"]);
+    let big = format!(r#"{{"name": "{}"}}"#, "a".repeat(300 * 1024));
+    let (code, v) = srv.call("POST", "/api/recordings", Some(&big));
+    assert_eq!(code, 413, "{v}");
+    // Names never leave the recordings folder, however spelled.
+    for name in [
+        "../x",
+        "/abs",
+        "a/b",
+        "..",
+        "nul\u{0}",
+        "\u{e9}t\u{e9}",
+        &"n".repeat(65),
+    ] {
+        let body = json!({ "name": name }).to_string();
+        let (code, v) = srv.call("POST", "/api/recordings", Some(&body));
+        assert_eq!(
+            (code, v["field"].as_str()),
+            (422, Some("name")),
+            "{name:?}: {v}"
+        );
+    }
+}
+
+#[test]
+fn the_strongest_push_gives_a_reported_fall_and_reset_walks_again() {
+    let srv = Server::start(&["--rate", "max", "--rerun-port", "0", "--psi", "0.25"]);
+    srv.wait_sim(2.0);
+    // The strongest accepted pushes, down on the pelvis, until the model falls.
+    let mut fallen = None;
+    for _ in 0..20 {
+        srv.ok(
+            "POST",
+            "/api/perturb",
+            json!({"body": "pelvis", "impulse": [-2.0, -2.0]}),
+        );
+        srv.ok(
+            "POST",
+            "/api/perturb",
+            json!({"body": "spine", "force": [0.0, -50.0], "duration_s": 0.5}),
+        );
+        // Until it falls (then time stops) or 0.6 s have passed.
+        let t = srv.get("/api/state")["t"].as_f64().unwrap();
+        let s = loop {
+            let s = srv.get("/api/state");
+            if s["fallen"] == true || s["t"].as_f64().unwrap() >= t + 0.6 {
+                break s;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        if s["fallen"] == true {
+            fallen = Some(s);
+            break;
+        }
+    }
+    let s = fallen.expect("the strongest pushes never made the model fall");
+    let reason = s["status"]["reason"].as_str().unwrap();
+    assert!(
+        ["hip_too_low", "pitch", "diverged"].contains(&reason),
+        "{s}"
+    );
+    assert_eq!(s["status"]["state"], "fallen");
+    // The state is frozen and finite; reset brings back a walking model.
+    let text = srv.get("/api/state").to_string();
+    assert!(!text.contains("NaN"));
+    srv.ok("POST", "/api/reset", json!({}));
+    let s = srv.wait_sim(6.0);
+    assert_eq!(s["fallen"], false, "{s}");
+    assert!(srv.speed_over(2.0) > 0.2);
+    let m = srv.get("/api/metrics");
+    assert!(m["legs"]["left"]["steps"].as_u64().unwrap() >= 3, "{m}");
+}
+
+fn signal_while_recording_leaves_a_valid_file(signal: &str) {
+    let dir = temp_dir(&format!("signal-{signal}"));
+    let mut srv = Server::start(&[
+        "--rate",
+        "2",
+        "--rerun-port",
+        "0",
+        "--record",
+        "killed",
+        "--recordings-dir",
+        dir.to_str().unwrap(),
+    ]);
+    srv.wait_sim(2.0);
+    Command::new("kill")
+        .args([&format!("-{signal}"), &srv.child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = srv.child.wait().unwrap();
+    assert!(
+        status.success(),
+        "felis serve exited with {status} on SIG{signal}"
+    );
+    verify(&dir.join("killed.rrd"));
+}
+
+#[test]
+fn sigint_while_recording_leaves_a_valid_file() {
+    signal_while_recording_leaves_a_valid_file("INT");
+}
+
+/// Schemathesis (PyPI, installed by .ci/run) against the served OpenAPI document:
+/// generated valid and invalid requests for every operation; no 5xx, every response as
+/// documented, invalid input refused, valid input accepted (with one documented
+/// exception, tests/schemathesis.toml).
+#[test]
+fn api_fuzz_conforms_to_its_openapi_document() {
+    let dir = temp_dir("fuzz");
+    let srv = Server::start(&[
+        "--rerun-port",
+        "0",
+        "--recordings-dir",
+        dir.join("rec").to_str().unwrap(),
+    ]);
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/schemathesis.toml");
+    let out = Command::new("schemathesis")
+        .args(["--no-color", "--config-file", config, "run"])
+        .arg(format!("{}/api/openapi.json", srv.base))
+        .args(["--max-examples", "15", "--max-time", "40", "--seed", "1"])
+        .current_dir(&dir)
+        .output()
+        .unwrap_or_else(|e| {
+            panic!(
+                "schemathesis not found ({e}): `pip install schemathesis==4.32.5` (.ci/run does)"
+            )
+        });
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "schemathesis found problems:\n{text}");
+    assert!(text.contains("No issues found"), "{text}");
+    // The server is still fine after the barrage.
+    assert_eq!(srv.get("/healthz")["ok"], true);
+}
