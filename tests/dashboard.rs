@@ -440,8 +440,12 @@ async fn dashboard_in_headless_chromium() {
         (js(&c, hidden).await == false).then_some(t)
     })
     .await;
+    // (Which limit it crosses first depends on the phase the push meets, in wall time.)
     assert!(
-        banner.contains("The model has fallen") && banner.contains("hip_too_low"),
+        banner.contains("The model has fallen")
+            && ["hip_too_low", "pitch", "diverged"]
+                .iter()
+                .any(|r| banner.contains(r)),
         "{banner}"
     );
     std::fs::write(

@@ -472,8 +472,13 @@ async fn get_recording(
 }
 
 #[utoipa::path(get, path = "/api/state", responses((status = 200, description = "time, Psi, rate, paused, fallen, support x and speed, each leg's phase, synergies, contact, joint angles, activations", body = Object)))]
-async fn state(State(st): State<AppState>) -> Json<Value> {
-    Json(serde_json::to_value(&st.live.snapshot.borrow().state).expect("serialises"))
+async fn state(State(st): State<AppState>) -> Response {
+    let json = st.live.snapshot.borrow().state_json.clone();
+    (
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        json.to_string(),
+    )
+        .into_response()
 }
 
 #[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = Object)))]
@@ -504,8 +509,8 @@ async fn stream(
         1000 / STREAM_HZ,
     )))
     .map(move |_| {
-        let data = serde_json::to_string(&snap.borrow().state).expect("serialises");
-        Ok(SseEvent::default().event("snapshot").data(data))
+        let data = snap.borrow().state_json.clone();
+        Ok(SseEvent::default().event("snapshot").data(&*data))
     });
     let events = BroadcastStream::new(st.live.events.subscribe()).filter_map(|e| {
         // Lagged: skip what was missed.

@@ -170,6 +170,9 @@ pub struct Metrics {
 pub struct Snapshot {
     pub state: State,
     pub metrics: Metrics,
+    /// `state` as JSON, serialised once per publication (not once per client request).
+    #[serde(skip)]
+    pub state_json: Arc<str>,
 }
 
 /// The handle the HTTP side holds.
@@ -252,34 +255,38 @@ fn snapshot(
         let s = g.steps(l);
         s[s.len().saturating_sub(RECENT)..].to_vec()
     };
-    Snapshot {
-        state: State {
-            t: o.t,
-            step: o.step,
-            psi: o.psi,
-            rate,
-            paused,
-            recording,
-            fallen: sim.fallen(),
-            status: o.status,
-            support_x: o.support.x,
-            support_speed: o.support_speed,
-            params: sim.params().name.clone(),
-            legs: Legs {
-                left: leg_state(&o, 0),
-                right: leg_state(&o, 1),
-            },
-            figure: Figure {
-                support: [o.support.x, o.support.y],
-                hip: o.hip,
-                legs: Legs {
-                    left: o.legs[0].points,
-                    right: o.legs[1].points,
-                },
-                ground_y: 0.0,
-            },
-            perturbation,
+    let state = State {
+        t: o.t,
+        step: o.step,
+        psi: o.psi,
+        rate,
+        paused,
+        recording,
+        fallen: sim.fallen(),
+        status: o.status,
+        support_x: o.support.x,
+        support_speed: o.support_speed,
+        params: sim.params().name.clone(),
+        legs: Legs {
+            left: leg_state(&o, 0),
+            right: leg_state(&o, 1),
         },
+        figure: Figure {
+            support: [o.support.x, o.support.y],
+            hip: o.hip,
+            legs: Legs {
+                left: o.legs[0].points,
+                right: o.legs[1].points,
+            },
+            ground_y: 0.0,
+        },
+        perturbation,
+    };
+    Snapshot {
+        state_json: serde_json::to_string(&state)
+            .expect("a state serialises")
+            .into(),
+        state,
         metrics: Metrics {
             t: o.t,
             since_s: METRICS_SINCE_S,

@@ -2,6 +2,7 @@
 //! benchmarks.
 
 mod api;
+mod bench;
 mod live;
 mod plot;
 mod report;
@@ -207,6 +208,11 @@ struct BenchArgs {
     /// logging, and command latency.
     #[arg(long)]
     live: bool,
+    /// Benchmark the server under load instead: 50 clients polling /api/state at 10 Hz
+    /// each and 10 stream clients (2 of them reading slowly) for --duration wall seconds
+    /// at rate 1: pacing, latency, memory.
+    #[arg(long, conflicts_with = "live")]
+    load: bool,
     #[arg(long, default_value_t = 0.25)]
     psi: f64,
     #[arg(long, default_value_t = 30.0)]
@@ -341,114 +347,6 @@ fn record(a: RecordArgs) -> Result<()> {
     Ok(())
 }
 
-/// The live loop's figures: see `felis bench --live`.
-fn bench_live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
-    let dir = std::env::temp_dir().join(format!("felis-bench-{}", std::process::id()));
-    let free_port = || -> Result<u16> {
-        Ok(std::net::TcpListener::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port())
-    };
-    let start = |rate: live::Rate,
-                 logging: bool,
-                 tag: &str|
-     -> Result<(live::Live, std::thread::JoinHandle<()>)> {
-        live::spawn(live::Options {
-            params: params.clone(),
-            psi,
-            rate,
-            auto_start_s: Some(AUTO_START_S),
-            rerun_port: if logging { Some(free_port()?) } else { None },
-            record: logging.then(|| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
-            trace_hz: rerun_log::DEFAULT_TRACE_HZ,
-            min_free_bytes: live::DEFAULT_MIN_FREE_BYTES,
-        })
-    };
-    let sim_t = |l: &live::Live| l.snapshot.borrow().state.t;
-    let stop = |l: live::Live, h: std::thread::JoinHandle<()>| {
-        l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        drop(l);
-        let _ = h.join();
-    };
-    // 1. Pacing at rate 1, streaming and recording, with the HTTP API on loopback.
-    eprintln!("live bench: {pace_s} s at rate 1 with Rerun streaming and recording...");
-    let (l, h) = start(live::Rate::Factor(1.0), true, "paced")?;
-    let app = api::router(api::AppState {
-        live: l.clone(),
-        params: std::sync::Arc::new(std::sync::RwLock::new(params.clone())),
-        recordings_dir: dir.clone(),
-        token: None,
-        // Nobody opens the bench's dashboard.
-        rerun_url: None,
-    });
-    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
-    let addr = listener.local_addr()?;
-    listener.set_nonblocking(true)?;
-    let server_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()?;
-    server_rt.spawn(async move {
-        if let Ok(l) = tokio::net::TcpListener::from_std(listener) {
-            let _ = axum::serve(l, app).await;
-        }
-    });
-    std::thread::sleep(std::time::Duration::from_millis(500));
-    let (w0, t0) = (Instant::now(), sim_t(&l));
-    // Command latency meanwhile: an HTTP PUT /api/psi until its response (which comes
-    // once the command has applied at a step boundary), one every 50 ms.
-    let body = format!("{{\"psi\": {psi}}}");
-    let request = format!(
-        "PUT /api/psi HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    );
-    let mut lat = Vec::new();
-    while w0.elapsed().as_secs_f64() < pace_s {
-        use std::io::{Read, Write};
-        let c = Instant::now();
-        let mut conn = std::net::TcpStream::connect(addr)?;
-        conn.write_all(request.as_bytes())?;
-        let mut response = String::new();
-        conn.read_to_string(&mut response)?;
-        lat.push(c.elapsed().as_secs_f64() * 1e3);
-        if !response.starts_with("HTTP/1.1 200") {
-            bail!("PUT /api/psi failed: {response}");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
-    let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(&l) - t0);
-    server_rt.shutdown_timeout(std::time::Duration::from_secs(1));
-    stop(l, h);
-    lat.sort_by(f64::total_cmp);
-    let pct = |q: f64| lat[((lat.len() - 1) as f64 * q).round() as usize];
-    // 2. Throughput at rate max, without and with logging.
-    let rtf = |logging: bool| -> Result<f64> {
-        let (l, h) = start(live::Rate::Max, logging, "max")?;
-        std::thread::sleep(std::time::Duration::from_millis(300));
-        let (w0, t0) = (Instant::now(), sim_t(&l));
-        std::thread::sleep(std::time::Duration::from_secs(10));
-        let r = (sim_t(&l) - t0) / w0.elapsed().as_secs_f64();
-        stop(l, h);
-        Ok(r)
-    };
-    let max_plain = rtf(false)?;
-    let max_logged = rtf(true)?;
-    let _ = std::fs::remove_dir_all(&dir);
-    println!(
-        "{}",
-        serde_json::json!({
-            "bench": "live loop; latency: HTTP PUT /api/psi on loopback, request to response (applied at a step boundary)",
-            "rate1_with_streaming_and_recording": {
-                "wall_s": wall, "sim_s": sim, "sim_over_wall": sim / wall,
-                "error_percent": 100.0 * (sim / wall - 1.0),
-            },
-            "http_command_latency_ms": {"n": lat.len(), "p50": pct(0.5), "p99": pct(0.99), "max": lat[lat.len() - 1]},
-            "rate_max_realtime_factor": {"no_logging": max_plain, "streaming_and_recording": max_logged},
-        })
-    );
-    Ok(())
-}
-
 fn timed_run(
     params: ParamSet,
     dt: Option<f64>,
@@ -558,7 +456,7 @@ fn parse_range(s: &str) -> Result<Vec<f64>> {
 /// When `felis serve` evokes the first step by itself (simulated s): the same early start
 /// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the
 /// stance synergy has pushed both legs back by then.)
-const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
+pub(crate) const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
 
 /// Where a Rerun viewer connects to the live stream.
 fn rerun_url(port: u16) -> String {
@@ -710,7 +608,8 @@ fn main() -> Result<()> {
                 print_table(&runs);
             }
         }
-        Cmd::Bench(a) if a.live => bench_live(&load_params(&a.params)?, a.psi, a.duration)?,
+        Cmd::Bench(a) if a.live => bench::live(&load_params(&a.params)?, a.psi, a.duration)?,
+        Cmd::Bench(a) if a.load => bench::load(&load_params(&a.params)?, a.psi, a.duration)?,
         Cmd::Bench(a) => {
             let params = load_params(&a.params)?;
             let p = Protocol::constant(a.psi, a.duration);

@@ -1,0 +1,245 @@
+//! `felis bench --live` and `--load`: the live loop's pacing, latency and logging cost,
+//! and the server under concurrent clients. Figures for the README, measured in release.
+
+use crate::{api, live, rerun_log, AUTO_START_S};
+use anyhow::{bail, Result};
+use felis_sim::ParamSet;
+use std::io::{Read, Write};
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+fn free_port() -> Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}
+
+/// The loop at a rate, optionally with a live Rerun stream and a recording in `dir`.
+fn start_loop(
+    params: &ParamSet,
+    psi: f64,
+    rate: live::Rate,
+    logging: Option<(&str, &std::path::Path)>,
+) -> Result<(live::Live, std::thread::JoinHandle<()>)> {
+    live::spawn(live::Options {
+        params: params.clone(),
+        psi,
+        rate,
+        auto_start_s: Some(AUTO_START_S),
+        rerun_port: if logging.is_some() {
+            Some(free_port()?)
+        } else {
+            None
+        },
+        record: logging.map(|(tag, dir)| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
+        trace_hz: rerun_log::DEFAULT_TRACE_HZ,
+        min_free_bytes: live::DEFAULT_MIN_FREE_BYTES,
+    })
+}
+
+/// The HTTP API for a loop on an ephemeral loopback port, on its own runtime (two
+/// workers, as `felis serve`).
+fn serve_in_process(
+    l: &live::Live,
+    params: &ParamSet,
+    dir: &std::path::Path,
+) -> Result<(SocketAddr, tokio::runtime::Runtime)> {
+    let app = api::router(api::AppState {
+        live: l.clone(),
+        params: std::sync::Arc::new(std::sync::RwLock::new(params.clone())),
+        recordings_dir: dir.to_path_buf(),
+        token: None,
+        // Nobody opens the bench's dashboard.
+        rerun_url: None,
+    });
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
+    let addr = listener.local_addr()?;
+    listener.set_nonblocking(true)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    rt.spawn(async move {
+        if let Ok(l) = tokio::net::TcpListener::from_std(listener) {
+            let _ = axum::serve(l, app).await;
+        }
+    });
+    Ok((addr, rt))
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Resident memory of this process (kB), from /proc.
+fn rss_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("VmRSS:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+/// The live loop's figures: see `felis bench --live`.
+pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("felis-bench-{}", std::process::id()));
+    let start = |rate: live::Rate, logging: bool, tag: &str| {
+        start_loop(params, psi, rate, logging.then_some((tag, dir.as_path())))
+    };
+    let sim_t = |l: &live::Live| l.snapshot.borrow().state.t;
+    let stop = |l: live::Live, h: std::thread::JoinHandle<()>| {
+        l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        drop(l);
+        let _ = h.join();
+    };
+    // 1. Pacing at rate 1, streaming and recording, with the HTTP API on loopback.
+    eprintln!("live bench: {pace_s} s at rate 1 with Rerun streaming and recording...");
+    let (l, h) = start(live::Rate::Factor(1.0), true, "paced")?;
+    let (addr, server_rt) = serve_in_process(&l, params, &dir)?;
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let (w0, t0) = (Instant::now(), sim_t(&l));
+    // Command latency meanwhile: an HTTP PUT /api/psi until its response (which comes
+    // once the command has applied at a step boundary), one every 50 ms.
+    let body = format!("{{\"psi\": {psi}}}");
+    let request = format!(
+        "PUT /api/psi HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    let mut lat = Vec::new();
+    while w0.elapsed().as_secs_f64() < pace_s {
+        let c = Instant::now();
+        let mut conn = std::net::TcpStream::connect(addr)?;
+        conn.write_all(request.as_bytes())?;
+        let mut response = String::new();
+        conn.read_to_string(&mut response)?;
+        lat.push(c.elapsed().as_secs_f64() * 1e3);
+        if !response.starts_with("HTTP/1.1 200") {
+            bail!("PUT /api/psi failed: {response}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(&l) - t0);
+    server_rt.shutdown_timeout(std::time::Duration::from_secs(1));
+    stop(l, h);
+    lat.sort_by(f64::total_cmp);
+    let pct = |q: f64| percentile(&lat, q);
+    // 2. Throughput at rate max, without and with logging.
+    let rtf = |logging: bool| -> Result<f64> {
+        let (l, h) = start(live::Rate::Max, logging, "max")?;
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let (w0, t0) = (Instant::now(), sim_t(&l));
+        std::thread::sleep(std::time::Duration::from_secs(10));
+        let r = (sim_t(&l) - t0) / w0.elapsed().as_secs_f64();
+        stop(l, h);
+        Ok(r)
+    };
+    let max_plain = rtf(false)?;
+    let max_logged = rtf(true)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": "live loop; latency: HTTP PUT /api/psi on loopback, request to response (applied at a step boundary)",
+            "rate1_with_streaming_and_recording": {
+                "wall_s": wall, "sim_s": sim, "sim_over_wall": sim / wall,
+                "error_percent": 100.0 * (sim / wall - 1.0),
+            },
+            "http_command_latency_ms": {"n": lat.len(), "p50": pct(0.5), "p99": pct(0.99), "max": lat[lat.len() - 1]},
+            "rate_max_realtime_factor": {"no_logging": max_plain, "streaming_and_recording": max_logged},
+        })
+    );
+    Ok(())
+}
+
+/// The server under load: `POLLERS` clients each polling `/api/state` at 10 Hz and
+/// `STREAMS` clients on `/api/stream` (`SLOW` of them reading 1 kB a second), for `secs`
+/// wall seconds at rate 1.
+pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
+    const POLLERS: usize = 50;
+    const STREAMS: usize = 10;
+    const SLOW: usize = 2;
+    let dir = std::env::temp_dir().join(format!("felis-load-{}", std::process::id()));
+    let (l, h) = start_loop(params, psi, live::Rate::Factor(1.0), None)?;
+    let (addr, rt) = serve_in_process(&l, params, &dir)?;
+    std::thread::sleep(Duration::from_millis(500));
+    let rss0 = rss_kb();
+    let deadline = Instant::now() + Duration::from_secs_f64(secs);
+    let get = format!("GET /api/state HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+    let pollers: Vec<_> = (0..POLLERS)
+        .map(|_| {
+            let get = get.clone();
+            std::thread::spawn(move || -> Result<Vec<f64>> {
+                let mut lat = Vec::new();
+                while Instant::now() < deadline {
+                    let c = Instant::now();
+                    let mut conn = std::net::TcpStream::connect(addr)?;
+                    conn.write_all(get.as_bytes())?;
+                    let mut response = Vec::new();
+                    conn.read_to_end(&mut response)?;
+                    if !response.starts_with(b"HTTP/1.1 200") {
+                        bail!("GET /api/state failed");
+                    }
+                    let d = c.elapsed();
+                    lat.push(d.as_secs_f64() * 1e3);
+                    std::thread::sleep(Duration::from_millis(100).saturating_sub(d));
+                }
+                Ok(lat)
+            })
+        })
+        .collect();
+    let streams: Vec<_> = (0..STREAMS)
+        .map(|i| {
+            std::thread::spawn(move || -> Result<usize> {
+                let mut conn = std::net::TcpStream::connect(addr)?;
+                conn.write_all(
+                    format!("GET /api/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes(),
+                )?;
+                conn.set_read_timeout(Some(Duration::from_secs(2)))?;
+                let mut buf = vec![0u8; if i < SLOW { 1024 } else { 64 * 1024 }];
+                let mut bytes = 0;
+                while Instant::now() < deadline {
+                    bytes += conn.read(&mut buf)?;
+                    if i < SLOW {
+                        std::thread::sleep(Duration::from_secs(1));
+                    }
+                }
+                Ok(bytes)
+            })
+        })
+        .collect();
+    let (w0, t0) = (Instant::now(), l.snapshot.borrow().state.t);
+    let mut rss_max = rss0;
+    while Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(250));
+        rss_max = rss_max.max(rss_kb());
+    }
+    let (wall, sim) = (w0.elapsed().as_secs_f64(), l.snapshot.borrow().state.t - t0);
+    let mut lat: Vec<f64> = Vec::new();
+    for p in pollers {
+        lat.extend(p.join().expect("poller")?);
+    }
+    let stream_bytes: Vec<usize> = streams
+        .into_iter()
+        .map(|s| s.join().expect("stream client").unwrap_or(0))
+        .collect();
+    rt.shutdown_timeout(Duration::from_secs(1));
+    l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    drop(l);
+    let _ = h.join();
+    lat.sort_by(f64::total_cmp);
+    let fast: Vec<usize> = stream_bytes[SLOW..].to_vec();
+    println!(
+        "{}",
+        serde_json::json!({
+            "bench": format!("{POLLERS} clients polling GET /api/state at 10 Hz each (new connection per request), {STREAMS} SSE clients on /api/stream ({SLOW} reading 1 kB/s), rate 1, no logging"),
+            "rate1": {"wall_s": wall, "sim_s": sim, "error_percent": 100.0 * (sim / wall - 1.0)},
+            "state_latency_ms": {"n": lat.len(), "requests_per_s": lat.len() as f64 / wall, "p50": percentile(&lat, 0.5), "p99": percentile(&lat, 0.99), "max": lat[lat.len() - 1]},
+            "stream_kb_per_s": {"fast_min": *fast.iter().min().unwrap_or(&0) as f64 / 1024.0 / wall, "slow": stream_bytes[..SLOW].iter().map(|b| *b as f64 / 1024.0 / wall).collect::<Vec<_>>()},
+            "rss_kb": {"before": rss0, "max_during": rss_max, "after": rss_kb()},
+        })
+    );
+    Ok(())
+}
