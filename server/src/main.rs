@@ -2,6 +2,7 @@
 //! benchmarks.
 
 mod api;
+mod cmaes;
 mod live;
 mod plot;
 mod report;
