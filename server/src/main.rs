@@ -7,6 +7,7 @@ mod live;
 mod plot;
 mod report;
 mod rerun_log;
+mod tune;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -47,6 +48,9 @@ enum Cmd {
         #[arg(long, default_value = "docs/results")]
         out: std::path::PathBuf,
     },
+    /// Tune free parameters with CMA-ES against the study's results; writes a named set
+    /// (an overlay, values sourced `tuned`) and its report. See README, "Tuning".
+    Tune(TuneArgs),
     /// Print a parameter set (resolved) as JSON.
     Params {
         #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
@@ -171,6 +175,30 @@ struct SweepArgs {
     psi: String,
     #[command(flatten)]
     common: Common,
+}
+
+#[derive(Args)]
+struct TuneArgs {
+    /// Search space file (free parameters, bounds, objective); default: the shipped
+    /// tune/space.json (embedded).
+    #[arg(long)]
+    space: Option<std::path::PathBuf>,
+    /// Number of candidate evaluations (whole generations; the start and the result are
+    /// evaluated once more each).
+    #[arg(long)]
+    budget: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output parameter set, e.g. params/NAME.json (NAME.report.json and .md beside it,
+    /// the checkpoint in NAME.checkpoint.json).
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// Continue the search from the output's checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar; one line per generation on stderr.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args)]
@@ -691,6 +719,14 @@ fn main() -> Result<()> {
                 })
             );
         }
+        Cmd::Tune(a) => tune::run(&tune::Args {
+            space: a.space,
+            budget: a.budget,
+            seed: a.seed,
+            out: a.out,
+            resume: a.resume,
+            quiet: a.quiet,
+        })?,
         Cmd::Params { params } => println!("{}", load_params(&params)?.to_json()),
         Cmd::Diff { a, b } => print!("{}", diff_table(&load_params(&a)?, &load_params(&b)?)),
     }

@@ -435,6 +435,20 @@ impl ParamSet {
         Ok(())
     }
 
+    /// The set with the leaves at the given dotted paths replaced, checked as a file would
+    /// be (for searches that build many candidate sets from one base).
+    pub fn with_values(&self, values: &[(String, P)]) -> Result<Self, ParamError> {
+        let mut v = serde_json::to_value(self).expect("serialises");
+        for (path, p) in values {
+            let slot =
+                lookup_mut(&mut v, path).ok_or_else(|| err(path.clone(), "no such parameter"))?;
+            *slot = serde_json::to_value(p).expect("serialises");
+        }
+        let set: ParamSet = from_value(v)?;
+        set.validate()?;
+        Ok(set)
+    }
+
     /// Every leaf value with its dotted path, for reports and diffs.
     pub fn leaves(&self) -> Vec<(String, P)> {
         let mut out = Vec::new();
@@ -661,6 +675,21 @@ mod tests {
             .map(|(a, _)| a.0)
             .collect();
         assert_eq!(changed, vec!["body.muscles.IP.fmax".to_string()]);
+    }
+
+    #[test]
+    fn with_values_replaces_leaves_by_path() {
+        let spec = ParamSet::named("spec").unwrap();
+        let p = P::new(99.0, Source::Tuned);
+        let s = spec
+            .with_values(&[("body.muscles.IP.fmax".into(), p.clone())])
+            .unwrap();
+        assert_eq!(s.body.muscles.ip.fmax, p);
+        assert_eq!(s.body.muscles.ab, spec.body.muscles.ab);
+        let e = spec
+            .with_values(&[("body.muscles.XX.fmax".into(), p)])
+            .unwrap_err();
+        assert_eq!(e.path, "body.muscles.XX.fmax");
     }
 
     #[test]

@@ -1,0 +1,1228 @@
+//! `felis tune`: automatic parameter tuning with CMA-ES ([`crate::cmaes`]).
+//!
+//! A *space file* (`tune/space.json`) names the free parameters by their dotted path in a
+//! base set, with bounds, and optionally the objective's settings. The search runs in
+//! normalised coordinates: each free value is a coordinate in [0, 1] mapped linearly or
+//! logarithmically onto [lo, hi]. Candidates are clamped into the box before they are
+//! evaluated and pay a penalty on the distance. The objective is a weighted sum of named
+//! parts computed from headless runs at several Psi values; it is a pure function of the
+//! parameter set, so the search is a function of (space file, seed, budget).
+
+use crate::cmaes::{self, Cmaes};
+use crate::report::{cat, STUDY_PSI, STUDY_SPEED};
+use anyhow::{bail, Context, Result};
+use felis_sim::experiment::{self, Protocol};
+use felis_sim::params::{parse_json, Source, P};
+use felis_sim::{Leg, ParamSet, Phase};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The default space, shipped as `tune/space.json` and embedded so `felis tune` works
+/// from any folder.
+pub const DEFAULT_SPACE: (&str, &str) = ("tune/space.json", include_str!("../../tune/space.json"));
+
+// ----- The space file ----------------------------------------------------------------
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Scale {
+    #[default]
+    Linear,
+    /// For positive values spanning a factor: equal steps are equal ratios.
+    Log,
+}
+
+/// One free parameter as the file gives it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FreeEntry {
+    pub path: String,
+    pub lo: f64,
+    pub hi: f64,
+    #[serde(default)]
+    pub scale: Scale,
+    /// A value the paper states is refused unless the entry says so explicitly.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub allow_paper: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SpaceFile {
+    #[serde(default)]
+    description: String,
+    /// An embedded set name (the output is an overlay on it).
+    #[serde(default = "default_base")]
+    base: String,
+    /// Initial step size in normalised coordinates.
+    #[serde(default = "default_sigma0")]
+    sigma0: f64,
+    /// Population size; default 4 + floor(3 ln n).
+    #[serde(default)]
+    lambda: Option<usize>,
+    #[serde(default)]
+    objective: Objective,
+    free: Vec<FreeEntry>,
+}
+
+fn default_base() -> String {
+    "spec".into()
+}
+fn default_sigma0() -> f64 {
+    0.2
+}
+
+/// A free parameter, checked against the base set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Free {
+    pub entry: FreeEntry,
+    /// The base set's leaf (its value is the search's start).
+    pub start: P,
+}
+
+impl Free {
+    /// The one map from a search coordinate to a parameter value (clamped into [lo, hi]).
+    pub fn value(&self, u: f64) -> f64 {
+        let (lo, hi, u) = (self.entry.lo, self.entry.hi, u.clamp(0.0, 1.0));
+        // The bounds themselves exactly.
+        if u == 0.0 || u == 1.0 {
+            return if u == 0.0 { lo } else { hi };
+        }
+        match self.entry.scale {
+            Scale::Linear => lo + u * (hi - lo),
+            // Within rounding of the bounds: exp(ln(x)) need not give x back.
+            Scale::Log => (lo.ln() + u * (hi / lo).ln()).exp().clamp(lo, hi),
+        }
+    }
+
+    /// Its inverse, for the start.
+    pub fn coord(&self, value: f64) -> f64 {
+        let (lo, hi) = (self.entry.lo, self.entry.hi);
+        match self.entry.scale {
+            Scale::Linear => (value - lo) / (hi - lo),
+            Scale::Log => (value / lo).ln() / (hi / lo).ln(),
+        }
+    }
+}
+
+/// A checked space file.
+#[derive(Debug, Clone)]
+pub struct Space {
+    /// Where it came from (for messages and the report).
+    pub origin: String,
+    /// FNV-1a of the file's text: a checkpoint belongs to one space file.
+    pub hash: String,
+    pub description: String,
+    pub base_name: String,
+    pub base: ParamSet,
+    pub sigma0: f64,
+    pub lambda: Option<usize>,
+    pub objective: Objective,
+    pub free: Vec<Free>,
+}
+
+fn fnv1a(text: &str) -> String {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in text.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+    }
+    format!("{h:016x}")
+}
+
+impl Space {
+    /// Parse and check a space file; errors name the file and the entry
+    /// (`tune/space.json: free[3].path: unknown parameter body.muscles.XX.fmax`).
+    pub fn from_json(origin: &str, text: &str) -> Result<Self> {
+        let fail = |path: String, msg: String| anyhow::anyhow!("{origin}: {path}: {msg}");
+        let f: SpaceFile = parse_json(text).map_err(|e| {
+            if e.path.is_empty() {
+                anyhow::anyhow!("{origin}: {}", e.message)
+            } else {
+                fail(e.path, e.message)
+            }
+        })?;
+        let base = ParamSet::named(&f.base).map_err(|e| fail("base".into(), e.to_string()))?;
+        if !(f.sigma0.is_finite() && f.sigma0 > 0.0 && f.sigma0 <= 1.0) {
+            return Err(fail("sigma0".into(), "must be in (0, 1]".into()));
+        }
+        if f.lambda.is_some_and(|l| l < 2) {
+            return Err(fail("lambda".into(), "must be >= 2".into()));
+        }
+        f.objective
+            .check()
+            .map_err(|(p, m)| fail(format!("objective.{p}"), m))?;
+        if f.free.is_empty() {
+            return Err(fail("free".into(), "needs at least one parameter".into()));
+        }
+        let leaves: std::collections::BTreeMap<String, P> = base.leaves().into_iter().collect();
+        let mut free: Vec<Free> = Vec::new();
+        for (i, e) in f.free.into_iter().enumerate() {
+            let at = |field: &str| format!("free[{i}].{field}");
+            let Some(start) = leaves.get(&e.path) else {
+                return Err(fail(at("path"), format!("unknown parameter {}", e.path)));
+            };
+            if free.iter().any(|q| q.entry.path == e.path) {
+                return Err(fail(at("path"), format!("{} is listed twice", e.path)));
+            }
+            if start.source == Source::Paper && !e.allow_paper {
+                return Err(fail(
+                    at("path"),
+                    format!(
+                        "{} is a value of the paper; add \"allow_paper\": true to free it",
+                        e.path
+                    ),
+                ));
+            }
+            if !(e.lo.is_finite() && e.hi.is_finite() && e.lo < e.hi) {
+                return Err(fail(
+                    at("lo"),
+                    format!("bounds must satisfy lo < hi, got [{}, {}]", e.lo, e.hi),
+                ));
+            }
+            if e.scale == Scale::Log && e.lo <= 0.0 {
+                return Err(fail(at("lo"), "a log scale needs lo > 0".into()));
+            }
+            if !(e.lo..=e.hi).contains(&start.value) {
+                return Err(fail(
+                    at("lo"),
+                    format!(
+                        "the start value {} of {} is outside [{}, {}]",
+                        start.value, e.path, e.lo, e.hi
+                    ),
+                ));
+            }
+            free.push(Free {
+                entry: e,
+                start: start.clone(),
+            });
+        }
+        Ok(Self {
+            origin: origin.to_string(),
+            hash: fnv1a(text),
+            description: f.description,
+            base_name: f.base,
+            base,
+            sigma0: f.sigma0,
+            lambda: f.lambda,
+            objective: f.objective,
+            free,
+        })
+    }
+
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        match path {
+            None => Self::from_json(DEFAULT_SPACE.0, DEFAULT_SPACE.1),
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                Self::from_json(&p.display().to_string(), &text)
+            }
+        }
+    }
+
+    /// The start in search coordinates.
+    pub fn start(&self) -> Vec<f64> {
+        self.free.iter().map(|f| f.coord(f.start.value)).collect()
+    }
+
+    /// The free values at a point (clamped into the box).
+    pub fn values(&self, u: &[f64]) -> Vec<f64> {
+        self.free.iter().zip(u).map(|(f, &u)| f.value(u)).collect()
+    }
+
+    /// The base set with the free values replaced.
+    pub fn params(&self, values: &[f64], reference: Option<&str>) -> Result<ParamSet> {
+        let leaves: Vec<(String, P)> = self
+            .free
+            .iter()
+            .zip(values)
+            .map(|(f, &v)| {
+                (
+                    f.entry.path.clone(),
+                    P {
+                        value: v,
+                        source: Source::Tuned,
+                        reference: reference.map(str::to_string),
+                    },
+                )
+            })
+            .collect();
+        self.base
+            .with_values(&leaves)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", self.origin))
+    }
+}
+
+/// Squared distance of a point outside the box [0, 1]^n.
+fn outside(u: &[f64]) -> f64 {
+    u.iter().map(|&x| (x - x.clamp(0.0, 1.0)).powi(2)).sum()
+}
+
+// ----- The objective -------------------------------------------------------------------
+
+/// The objective's settings (the space file's `objective`; every field has a default).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Objective {
+    /// One headless run per value, at constant Psi.
+    pub psi: Vec<f64>,
+    pub duration_s: f64,
+    /// Gait figures are taken from this time to the end.
+    pub window_start_s: f64,
+    /// Time step (s); None: the set's.
+    pub dt_s: Option<f64>,
+    pub weights: Weights,
+}
+
+/// The weights of the parts; see [`Parts`] for what each multiplies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Weights {
+    pub fall: f64,
+    pub steps: f64,
+    pub alternation: f64,
+    pub speed: f64,
+    pub monotonic: f64,
+    pub clearance: f64,
+    pub cat: f64,
+    pub bounds: f64,
+}
+
+impl Default for Objective {
+    fn default() -> Self {
+        Self {
+            psi: vec![0.05, 0.15, 0.30, 0.45],
+            duration_s: 10.0,
+            window_start_s: 3.0,
+            dt_s: None,
+            weights: Weights::default(),
+        }
+    }
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Self {
+            fall: 100.0,
+            steps: 5.0,
+            alternation: 10.0,
+            speed: 50.0,
+            monotonic: 20.0,
+            clearance: 10.0,
+            cat: 20.0,
+            bounds: 100.0,
+        }
+    }
+}
+
+/// Minimum steps per leg per second of the window, and the quality of a step.
+const STEPS_PER_S: f64 = 1.0;
+const MIN_SWING_S: f64 = 0.12;
+/// The toe must be set down ahead of the hip (cats: about +3 to +6 cm).
+const MIN_AEP_M: f64 = 0.02;
+/// A leg without a touch-down for this long has stalled (s).
+const STALL_S: f64 = 1.5;
+/// Speed must rise by at least this much between consecutive Psi values (m/s).
+const MIN_RISE_M_S: f64 = 0.02;
+
+impl Objective {
+    fn check(&self) -> Result<(), (String, String)> {
+        let bad = |p: &str, m: &str| Err((p.to_string(), m.to_string()));
+        if self.psi.is_empty() {
+            return bad("psi", "needs at least one value");
+        }
+        if let Some(i) = self.psi.iter().position(|p| !(0.0..=1.0).contains(p)) {
+            return Err((format!("psi[{i}]"), "Psi must be in [0, 1]".into()));
+        }
+        if self.psi.windows(2).any(|w| w[1] <= w[0]) {
+            return bad("psi", "values must increase");
+        }
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 600.0) {
+            return bad("duration_s", "must be in (0, 600]");
+        }
+        if !(self.window_start_s >= 0.0 && self.window_start_s < self.duration_s) {
+            return bad("window_start_s", "must be >= 0 and below duration_s");
+        }
+        if self.dt_s.is_some_and(|dt| !(dt > 0.0 && dt <= 0.005)) {
+            return bad("dt_s", "must be in (0, 0.005] s");
+        }
+        let w = &self.weights;
+        for (name, v) in [
+            ("fall", w.fall),
+            ("steps", w.steps),
+            ("alternation", w.alternation),
+            ("speed", w.speed),
+            ("monotonic", w.monotonic),
+            ("clearance", w.clearance),
+            ("cat", w.cat),
+            ("bounds", w.bounds),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((format!("weights.{name}"), "must be >= 0".into()));
+            }
+        }
+        Ok(())
+    }
+
+    /// The study's speed line: 0.15 m/s at Psi 0.05 to 0.80 m/s at 0.45.
+    pub fn target_speed(psi: f64) -> f64 {
+        STUDY_SPEED.0
+            + (STUDY_SPEED.1 - STUDY_SPEED.0) * (psi - STUDY_PSI.0) / (STUDY_PSI.1 - STUDY_PSI.0)
+    }
+}
+
+/// The objective's parts (weighted; lower is better), summed over the runs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Parts {
+    pub total: f64,
+    /// fall x (1 - time walked / duration), per run: time lost to a fall, or to a stall
+    /// (standing without a touch-down of each leg for 1.5 s counts as fallen, so that
+    /// standing still is no refuge from falling).
+    pub fall: f64,
+    /// steps x (missing steps per leg below one per second of the window
+    /// + 4 x relative swing shortfall below 0.12 s + AEP shortfall below +2 cm / 5 cm).
+    pub steps: f64,
+    /// alternation x |phase lag - 0.5| (0.5 when no lag is measurable), per run.
+    pub alternation: f64,
+    /// speed x (speed - study line)^2 in (m/s)^2, per run.
+    pub speed: f64,
+    /// monotonic x shortfall of each rise of speed below 0.02 m/s between consecutive Psi.
+    pub monotonic: f64,
+    /// clearance x fraction of flexor-phase time with the toe on the ground, per run.
+    pub clearance: f64,
+    /// cat x ((swing - cat swing(T))^2 + (stance - cat stance(T))^2) / T^2 at the run's
+    /// period T (Halbertsma 1983), per stepping run.
+    pub cat: f64,
+    /// bounds x squared distance of the candidate outside its box (search coordinates).
+    pub bounds: f64,
+}
+
+impl Parts {
+    fn sum(&mut self) {
+        self.total = self.fall
+            + self.steps
+            + self.alternation
+            + self.speed
+            + self.monotonic
+            + self.clearance
+            + self.cat
+            + self.bounds;
+    }
+
+    pub fn named(&self) -> [(&'static str, f64); 9] {
+        [
+            ("total", self.total),
+            ("fall", self.fall),
+            ("steps", self.steps),
+            ("alternation", self.alternation),
+            ("speed", self.speed),
+            ("monotonic", self.monotonic),
+            ("clearance", self.clearance),
+            ("cat", self.cat),
+            ("bounds", self.bounds),
+        ]
+    }
+
+    fn short(&self) -> String {
+        self.named()[1..]
+            .iter()
+            .filter(|(_, v)| *v != 0.0)
+            .map(|(n, v)| format!("{n} {v:.1}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// What one objective run measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunFigures {
+    pub psi: f64,
+    pub fallen: bool,
+    pub t_end_s: f64,
+    /// Time until the fall, or until the first leg stalled (its last touch-down plus 1.5 s).
+    pub walked_s: f64,
+    pub speed_m_s: f64,
+    pub phase_lag: Option<f64>,
+    /// Fewer of the two legs' steps in the window.
+    pub steps: usize,
+    pub swing_s: f64,
+    pub stance_s: f64,
+    pub period_s: f64,
+    pub aep_m: f64,
+    /// Fraction of flexor-phase time with the toe off the ground.
+    pub clearance: f64,
+}
+
+/// The objective of one candidate: its parts and the runs they come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    pub parts: Parts,
+    pub runs: Vec<RunFigures>,
+}
+
+fn measure(params: &ParamSet, o: &Objective, psi: f64) -> Result<RunFigures> {
+    let p = Protocol {
+        warmup_s: o.window_start_s,
+        ..Protocol::constant(psi, o.duration_s)
+    };
+    let (mut flex, mut air) = (0usize, 0usize);
+    let (sim, r) = experiment::run(params.clone(), o.dt_s, &p, |sim, _| {
+        if sim.time() > o.window_start_s {
+            for leg in [Leg::Left, Leg::Right] {
+                if sim.controller(leg).phase() == Phase::F {
+                    flex += 1;
+                    air += usize::from(!sim.contact(leg));
+                }
+            }
+        }
+    })
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (l, rt) = (&r.figures.legs.left, &r.figures.legs.right);
+    let mean = |f: fn(&felis_sim::StepFigures) -> f64| 0.5 * (f(&l.mean) + f(&rt.mean));
+    let last_touch_down = |i: usize| {
+        sim.gait()
+            .steps(i)
+            .last()
+            .map_or(p.first_step_at_s, |s| s.t_start + s.figures.period_s)
+    };
+    let t_end = sim.time();
+    let walked_s = t_end.min(last_touch_down(0).min(last_touch_down(1)) + STALL_S);
+    Ok(RunFigures {
+        psi,
+        fallen: r.fallen,
+        t_end_s: t_end,
+        walked_s,
+        speed_m_s: r.figures.speed_m_s,
+        phase_lag: r.figures.phase_lag,
+        steps: l.steps.min(rt.steps),
+        swing_s: l.mean.swing_s.min(rt.mean.swing_s),
+        stance_s: mean(|s| s.stance_s),
+        period_s: mean(|s| s.period_s),
+        aep_m: l.mean.aep_m.min(rt.mean.aep_m),
+        clearance: if flex > 0 {
+            air as f64 / flex as f64
+        } else {
+            0.0
+        },
+    })
+}
+
+/// The objective of a parameter set: a pure function of (set, settings). Runs at the
+/// several Psi values go in parallel; results are gathered in Psi order.
+pub fn evaluate(params: &ParamSet, o: &Objective) -> Result<Evaluation> {
+    let runs: Vec<RunFigures> = o
+        .psi
+        .par_iter()
+        .map(|&psi| measure(params, o, psi))
+        .collect::<Result<_>>()?;
+    Ok(Evaluation {
+        parts: score(&runs, o),
+        runs,
+    })
+}
+
+/// The weighted parts of a set of runs (see [`Parts`]).
+pub fn score(runs: &[RunFigures], o: &Objective) -> Parts {
+    let w = &o.weights;
+    let window = o.duration_s - o.window_start_s;
+    let mut s = Parts::default();
+    for r in runs {
+        s.fall += w.fall * (1.0 - r.walked_s / o.duration_s).max(0.0);
+        let mut steps = (STEPS_PER_S * window - r.steps as f64).max(0.0);
+        if r.steps > 0 {
+            steps += 4.0 * (1.0 - r.swing_s / MIN_SWING_S).max(0.0)
+                + (MIN_AEP_M - r.aep_m).max(0.0) / 0.05;
+            let t = r.period_s.max(1e-3);
+            s.cat += w.cat
+                * ((r.swing_s - cat::swing(t)).powi(2) + (r.stance_s - cat::stance(t)).powi(2))
+                / (t * t);
+        }
+        s.steps += w.steps * steps;
+        s.alternation += w.alternation * r.phase_lag.map_or(0.5, |l| (l - 0.5).abs());
+        s.speed += w.speed * (r.speed_m_s - Objective::target_speed(r.psi)).powi(2);
+        s.clearance += w.clearance * (1.0 - r.clearance);
+    }
+    for pair in runs.windows(2) {
+        s.monotonic +=
+            w.monotonic * (MIN_RISE_M_S - (pair[1].speed_m_s - pair[0].speed_m_s)).max(0.0);
+    }
+    s.sum();
+    s
+}
+
+// ----- The search ----------------------------------------------------------------------
+
+/// Best point so far, in search coordinates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    #[serde(with = "cmaes::exact::one")]
+    pub f: f64,
+    #[serde(with = "cmaes::exact::vec")]
+    pub x: Vec<f64>,
+    pub evaluation: Option<Evaluation>,
+    pub generation: u64,
+}
+
+/// One line of the search's history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Generation {
+    pub generation: u64,
+    pub evaluations: usize,
+    pub best_of_generation: f64,
+    pub best_so_far: f64,
+    pub sigma: f64,
+}
+
+/// Everything needed to continue a search: written after every generation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Checkpoint {
+    pub version: u32,
+    pub space: String,
+    pub space_hash: String,
+    pub seed: u64,
+    pub evaluations: usize,
+    pub es: cmaes::State,
+    pub start: Evaluation,
+    pub best: Best,
+    pub history: Vec<Generation>,
+}
+
+const CHECKPOINT_VERSION: u32 = 1;
+
+impl Checkpoint {
+    fn new(space: &Space, seed: u64, start: Evaluation) -> Self {
+        let x0 = space.start();
+        let es = Cmaes::new(&x0, space.sigma0, space.lambda, seed);
+        Self {
+            version: CHECKPOINT_VERSION,
+            space: space.origin.clone(),
+            space_hash: space.hash.clone(),
+            seed,
+            evaluations: 0,
+            es: es.state,
+            best: Best {
+                f: start.parts.total,
+                x: x0,
+                evaluation: Some(start.clone()),
+                generation: 0,
+            },
+            start,
+            history: Vec::new(),
+        }
+    }
+
+    fn read(path: &Path, space: &Space, seed: u64) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let ck: Checkpoint =
+            parse_json(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        if ck.version != CHECKPOINT_VERSION {
+            bail!(
+                "{}: checkpoint version {} (expected {CHECKPOINT_VERSION})",
+                path.display(),
+                ck.version
+            );
+        }
+        if ck.space_hash != space.hash {
+            bail!(
+                "{}: the checkpoint is of another space file ({}, hash {}; {} has hash {})",
+                path.display(),
+                ck.space,
+                ck.space_hash,
+                space.origin,
+                space.hash
+            );
+        }
+        if ck.seed != seed {
+            bail!(
+                "{}: the checkpoint is of seed {}, not {seed}",
+                path.display(),
+                ck.seed
+            );
+        }
+        if ck.es.mean.len() != space.free.len() {
+            bail!(
+                "{}: the checkpoint has {} free values, the space {}",
+                path.display(),
+                ck.es.mean.len(),
+                space.free.len()
+            );
+        }
+        Ok(ck)
+    }
+
+    /// Written to a temporary file then renamed, so an interruption never leaves half a
+    /// checkpoint.
+    fn write(&self, path: &Path) -> Result<()> {
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(self)?)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+        Ok(())
+    }
+}
+
+/// Run generations until the next would exceed `budget` evaluations. `eval` maps a
+/// candidate (search coordinates, unclamped) to its evaluation; candidates are evaluated
+/// in parallel and gathered in order, so the result does not depend on thread timing.
+/// `after` sees the checkpoint after every generation (to save it, show progress).
+pub fn search(
+    ck: &mut Checkpoint,
+    budget: usize,
+    eval: impl Fn(&[f64]) -> Result<Evaluation> + Sync,
+    mut after: impl FnMut(&Checkpoint) -> Result<()>,
+) -> Result<()> {
+    let mut es = Cmaes::from_state(ck.es.clone());
+    while ck.evaluations + es.k.lambda <= budget {
+        let xs = es.ask();
+        let evals: Vec<Evaluation> = xs.par_iter().map(|x| eval(x)).collect::<Result<_>>()?;
+        let fs: Vec<f64> = evals.iter().map(|e| e.parts.total).collect();
+        es.tell(&xs, &fs);
+        ck.evaluations += xs.len();
+        // The first of equal values, so ties never depend on timing.
+        let i = (0..fs.len()).fold(0, |b, i| if fs[i] < fs[b] { i } else { b });
+        if fs[i] < ck.best.f {
+            ck.best = Best {
+                f: fs[i],
+                x: xs[i].clone(),
+                evaluation: Some(evals[i].clone()),
+                generation: es.state.generation,
+            };
+        }
+        ck.es = es.state.clone();
+        ck.history.push(Generation {
+            generation: es.state.generation,
+            evaluations: ck.evaluations,
+            best_of_generation: fs[i],
+            best_so_far: ck.best.f,
+            sigma: es.state.sigma,
+        });
+        after(ck)?;
+    }
+    Ok(())
+}
+
+/// The objective of a candidate point: its clamped set's runs plus the bounds penalty.
+fn eval_point(space: &Space, u: &[f64]) -> Result<Evaluation> {
+    let set = space.params(&space.values(u), None)?;
+    let mut e = evaluate(&set, &space.objective)?;
+    e.parts.bounds = space.objective.weights.bounds * outside(u);
+    e.parts.sum();
+    Ok(e)
+}
+
+/// Six significant digits: enough for the model, short in the file.
+fn round6(x: f64) -> f64 {
+    format!("{x:.5e}")
+        .parse()
+        .expect("a formatted number parses")
+}
+
+pub struct Args {
+    pub space: Option<PathBuf>,
+    pub budget: usize,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub resume: bool,
+    pub quiet: bool,
+}
+
+pub fn checkpoint_path(out: &Path) -> PathBuf {
+    out.with_extension("checkpoint.json")
+}
+
+/// `felis tune`.
+pub fn run(a: &Args) -> Result<()> {
+    let space = Space::load(a.space.as_deref())?;
+    let name = a
+        .out
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .filter(|s| !s.is_empty())
+        .context("--out must name a file, e.g. params/NAME.json")?
+        .to_string();
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let ck_path = checkpoint_path(&a.out);
+    let t0 = std::time::Instant::now();
+    let mut ck = if a.resume {
+        let ck = Checkpoint::read(&ck_path, &space, a.seed)?;
+        eprintln!(
+            "felis tune: resuming {} at generation {} ({} evaluations)",
+            ck_path.display(),
+            ck.es.generation,
+            ck.evaluations
+        );
+        ck
+    } else {
+        if ck_path.exists() {
+            eprintln!(
+                "felis tune: starting afresh over {} (--resume continues it)",
+                ck_path.display()
+            );
+        }
+        let start = evaluate(&space.base, &space.objective)?;
+        eprintln!(
+            "felis tune: start {:.2} ({})",
+            start.parts.total,
+            start.parts.short()
+        );
+        let ck = Checkpoint::new(&space, a.seed, start);
+        ck.write(&ck_path)?;
+        ck
+    };
+    let lambda = ck.es.lambda;
+    eprintln!(
+        "felis tune: {} free values, population {lambda}, {} generations in a budget of {}",
+        space.free.len(),
+        a.budget / lambda,
+        a.budget
+    );
+    let bar = if a.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(a.budget as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} evaluations ({eta} left) {msg}",
+        )
+        .expect("valid template"),
+    );
+    bar.set_position(ck.evaluations as u64);
+    let message = |ck: &Checkpoint| {
+        let parts = ck
+            .best
+            .evaluation
+            .as_ref()
+            .map(|e| e.parts.short())
+            .unwrap_or_default();
+        format!("gen {} best {:.2} ({parts})", ck.es.generation, ck.best.f)
+    };
+    bar.set_message(message(&ck));
+    search(
+        &mut ck,
+        a.budget,
+        |u| {
+            let e = eval_point(&space, u);
+            bar.inc(1);
+            e
+        },
+        |ck| {
+            bar.set_position(ck.evaluations as u64);
+            bar.set_message(message(ck));
+            if a.quiet {
+                eprintln!("{}", message(ck));
+            }
+            ck.write(&ck_path)
+        },
+    )?;
+    bar.finish_and_clear();
+    finish(&space, &ck, a, &name, t0.elapsed().as_secs_f64())
+}
+
+/// Write the tuned set (an overlay on the space's base) and its report.
+fn finish(space: &Space, ck: &Checkpoint, a: &Args, name: &str, wall_s: f64) -> Result<()> {
+    let values: Vec<f64> = space.values(&ck.best.x).into_iter().map(round6).collect();
+    let reference = format!(
+        "felis tune, seed {}, {} evaluations over {}",
+        a.seed, ck.evaluations, space.origin
+    );
+    let mut overrides = serde_json::Map::new();
+    let mut changes = Vec::new();
+    for (f, &v) in space.free.iter().zip(&values) {
+        // Rounding may step just outside the box.
+        let v = v.clamp(f.entry.lo, f.entry.hi);
+        if v == f.start.value {
+            continue;
+        }
+        overrides.insert(
+            f.entry.path.clone(),
+            serde_json::json!({"value": v, "source": "tuned",
+                "ref": format!("{reference}; start {} ({:?}), bounds [{}, {}] {:?}",
+                    f.start.value, f.start.source, f.entry.lo, f.entry.hi, f.entry.scale).to_lowercase()}),
+        );
+        changes.push(Change {
+            path: f.entry.path.clone(),
+            start: f.start.value,
+            start_source: f.start.source,
+            tuned: v,
+            lo: f.entry.lo,
+            hi: f.entry.hi,
+            scale: f.entry.scale,
+        });
+    }
+    let description = format!(
+        "{} from `{}` by felis tune (CMA-ES, seed {}, {} evaluations over {}); only the free values of the space file change.",
+        name, space.base_name, a.seed, ck.evaluations, space.origin
+    );
+    let doc = serde_json::json!({"name": name, "description": description,
+        "base": space.base_name, "overrides": overrides});
+    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    // What is written is what is measured: the file read back, as `felis run` reads it.
+    let set = ParamSet::from_json(&text)
+        .map_err(|e| anyhow::anyhow!("the tuned set does not load: {e}"))?;
+    std::fs::write(&a.out, &text).with_context(|| format!("writing {}", a.out.display()))?;
+    let after = evaluate(&set, &space.objective)?;
+    let report = TuneReport {
+        name: name.to_string(),
+        space: space.origin.clone(),
+        space_hash: space.hash.clone(),
+        space_description: space.description.clone(),
+        base: space.base_name.clone(),
+        seed: a.seed,
+        budget: a.budget,
+        evaluations: ck.evaluations,
+        generations: ck.es.generation,
+        population: ck.es.lambda,
+        free: space.free.len(),
+        wall_s,
+        objective: space.objective.clone(),
+        before: ck.start.clone(),
+        search_best: ck.best.f,
+        search_best_generation: ck.best.generation,
+        after,
+        changes,
+        history: ck.history.clone(),
+    };
+    let stem = a.out.with_extension("");
+    let json_path = PathBuf::from(format!("{}.report.json", stem.display()));
+    let md_path = PathBuf::from(format!("{}.report.md", stem.display()));
+    std::fs::write(&json_path, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing {}", json_path.display()))?;
+    std::fs::write(&md_path, report.markdown())
+        .with_context(|| format!("writing {}", md_path.display()))?;
+    eprintln!(
+        "felis tune: objective {:.2} -> {:.2} ({}); wrote {}, {}, {}",
+        report.before.parts.total,
+        report.after.parts.total,
+        report.after.parts.short(),
+        a.out.display(),
+        json_path.display(),
+        md_path.display()
+    );
+    Ok(())
+}
+
+/// One changed value.
+#[derive(Debug, Clone, Serialize)]
+pub struct Change {
+    pub path: String,
+    pub start: f64,
+    pub start_source: Source,
+    pub tuned: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub scale: Scale,
+}
+
+/// `NAME.report.json`: the objective before and after, and every change.
+#[derive(Debug, Clone, Serialize)]
+pub struct TuneReport {
+    pub name: String,
+    pub space: String,
+    pub space_hash: String,
+    pub space_description: String,
+    pub base: String,
+    pub seed: u64,
+    pub budget: usize,
+    pub evaluations: usize,
+    pub generations: u64,
+    pub population: usize,
+    pub free: usize,
+    /// Wall time of this invocation (a resumed search counts only its own part).
+    pub wall_s: f64,
+    pub objective: Objective,
+    pub before: Evaluation,
+    /// The best candidate's objective during the search (before rounding to 6 digits).
+    pub search_best: f64,
+    pub search_best_generation: u64,
+    /// The written set's objective.
+    pub after: Evaluation,
+    pub changes: Vec<Change>,
+    pub history: Vec<Generation>,
+}
+
+impl TuneReport {
+    /// `NAME.report.md`.
+    pub fn markdown(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "# `{}`: felis tune report\n", self.name);
+        let _ = writeln!(
+            s,
+            "CMA-ES over {} free values of `{}` ({}), seed {}, population {}, {} generations, {} evaluations (budget {}); {:.0} s wall for this invocation.\n",
+            self.free, self.base, self.space, self.seed, self.population, self.generations, self.evaluations, self.budget, self.wall_s
+        );
+        let o = &self.objective;
+        let _ = writeln!(
+            s,
+            "Objective: runs at Psi {:?}, {} s each, figures from {} s on; lower is better. Best during the search {:.3} (generation {}); the written set (values rounded to 6 digits) scores {:.3}.\n",
+            o.psi, o.duration_s, o.window_start_s, self.search_best, self.search_best_generation, self.after.parts.total
+        );
+        let _ = writeln!(
+            s,
+            "## Objective parts\n\n| part | weight | before | after |\n|---|---|---|---|"
+        );
+        let w = serde_json::to_value(&o.weights).expect("serialises");
+        for ((name, b), (_, a)) in self
+            .before
+            .parts
+            .named()
+            .iter()
+            .zip(self.after.parts.named())
+        {
+            let weight = w.get(name).map_or("".into(), |v| v.to_string());
+            let _ = writeln!(s, "| {name} | {weight} | {b:.3} | {a:.3} |");
+        }
+        for (label, e) in [("before", &self.before), ("after", &self.after)] {
+            let _ = writeln!(
+                s,
+                "\n## Runs {label}\n\n| Psi | target m/s | speed m/s | fallen at s | steps | phase lag | swing s | stance s | period s | AEP cm | clearance |\n|---|---|---|---|---|---|---|---|---|---|---|"
+            );
+            for r in &e.runs {
+                let _ = writeln!(
+                    s,
+                    "| {:.2} | {:.3} | {:.3} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {:.2} |",
+                    r.psi,
+                    Objective::target_speed(r.psi),
+                    r.speed_m_s,
+                    if r.fallen { format!("{:.2}", r.t_end_s) } else { "-".into() },
+                    r.steps,
+                    r.phase_lag.map_or("-".into(), |l| format!("{l:.2}")),
+                    r.swing_s,
+                    r.stance_s,
+                    r.period_s,
+                    100.0 * r.aep_m,
+                    r.clearance
+                );
+            }
+        }
+        let _ = writeln!(
+            s,
+            "\n## Changed values\n\n| parameter | start | source | tuned | ratio | bounds | scale |\n|---|---|---|---|---|---|---|"
+        );
+        for c in &self.changes {
+            let ratio = if c.start != 0.0 {
+                format!("{:.3}", c.tuned / c.start)
+            } else {
+                "-".into()
+            };
+            let _ = writeln!(
+                s,
+                "| `{}` | {} | {:?} | {} | {ratio} | [{}, {}] | {:?} |",
+                c.path, c.start, c.start_source, c.tuned, c.lo, c.hi, c.scale
+            );
+        }
+        let _ = writeln!(s, "\n## Search history\n\n| generation | evaluations | best of generation | best so far | sigma |\n|---|---|---|---|---|");
+        for g in &self.history {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.3} | {:.3} | {:.4} |",
+                g.generation, g.evaluations, g.best_of_generation, g.best_so_far, g.sigma
+            );
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err_of(text: &str) -> String {
+        Space::from_json("s.json", text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn the_default_space_is_valid_and_frees_no_paper_value() {
+        let s = Space::load(None).unwrap();
+        assert_eq!(s.base_name, "spec");
+        assert!((20..=60).contains(&s.free.len()), "{}", s.free.len());
+        for f in &s.free {
+            assert_ne!(f.start.source, Source::Paper, "{}", f.entry.path);
+            let u = f.coord(f.start.value);
+            assert!((0.0..=1.0).contains(&u));
+            assert!((f.value(u) - f.start.value).abs() <= 1e-12 * f.start.value.abs().max(1.0));
+        }
+    }
+
+    #[test]
+    fn coordinates_map_onto_the_bounds() {
+        let free = |scale| Free {
+            entry: FreeEntry {
+                path: "x".into(),
+                lo: 10.0,
+                hi: 1000.0,
+                scale,
+                allow_paper: false,
+            },
+            start: P::new(100.0, Source::Fallback),
+        };
+        let log = free(Scale::Log);
+        assert!((log.value(0.5) - 100.0).abs() < 1e-9);
+        assert!((log.coord(100.0) - 0.5).abs() < 1e-12);
+        assert_eq!(log.value(-3.0), 10.0);
+        assert!((log.value(7.0) - 1000.0).abs() < 1e-9);
+        let lin = free(Scale::Linear);
+        assert_eq!(lin.value(0.5), 505.0);
+        assert_eq!(outside(&[0.5, 1.5, -0.5]), 0.5);
+    }
+
+    #[test]
+    fn bad_space_files_are_clear_errors() {
+        let one = |entry: &str| {
+            format!(
+                r#"{{"free": [{{"path": "body.muscles.IP.fmax", "lo": 40, "hi": 320}}, {entry}]}}"#
+            )
+        };
+        let cases = [
+            (one(r#"{"path": "body.muscles.XX.fmax", "lo": 1, "hi": 2}"#), "s.json: free[1].path: unknown parameter body.muscles.XX.fmax"),
+            (one(r#"{"path": "body.muscles.VL.fmax", "lo": 300, "hi": 100}"#), "s.json: free[1].lo: bounds must satisfy lo < hi, got [300, 100]"),
+            (one(r#"{"path": "body.muscles.VL.fmax", "lo": 200, "hi": 300}"#), "s.json: free[1].lo: the start value 160 of body.muscles.VL.fmax is outside [200, 300]"),
+            (one(r#"{"path": "controller.moss.synergies.ST.feedforward.AB", "lo": -1, "hi": 1, "scale": "log"}"#), "s.json: free[1].lo: a log scale needs lo > 0"),
+            (one(r#"{"path": "body.muscles.PB.x0", "lo": 0.5, "hi": 1}"#), "s.json: free[1].path: body.muscles.PB.x0 is a value of the paper; add \"allow_paper\": true to free it"),
+            (one(r#"{"path": "body.muscles.IP.fmax", "lo": 40, "hi": 320}"#), "s.json: free[1].path: body.muscles.IP.fmax is listed twice"),
+            (one(r#"{"path": "body.muscles.VL.fmax", "lo": 100, "hi": 300, "scael": "log"}"#), "s.json: free[1].scael: unknown field `scael`"),
+            (one(r#"{"path": "body.muscles.VL.fmax", "hi": 300}"#), "s.json: free[1].lo: missing field `lo`"),
+            (r#"{"free": []}"#.to_string(), "s.json: free: needs at least one parameter"),
+            (r#"{"base": "nope", "free": []}"#.to_string(), "s.json: base: no parameter set named `nope`"),
+            (r#"{"objective": {"psi": [0.3, 0.1]}, "free": []}"#.to_string(), "s.json: objective.psi: values must increase"),
+            (r#"{"objective": {"weights": {"fall": -1}}, "free": []}"#.to_string(), "s.json: objective.weights.fall: must be >= 0"),
+            ("{not json".to_string(), "s.json: invalid JSON"),
+        ];
+        for (text, want) in cases {
+            let e = err_of(&text);
+            assert!(e.starts_with(want), "{text}\n got: {e}\nwant: {want}");
+        }
+        // Freed explicitly, a paper value is accepted.
+        let ok = one(r#"{"path": "body.muscles.PB.x0", "lo": 0.5, "hi": 1, "allow_paper": true}"#);
+        assert_eq!(Space::from_json("s.json", &ok).unwrap().free.len(), 2);
+    }
+
+    #[test]
+    fn score_weighs_each_part_as_documented() {
+        let o = Objective::default();
+        let walk = |psi: f64, v: f64| RunFigures {
+            psi,
+            fallen: false,
+            t_end_s: 10.0,
+            walked_s: 10.0,
+            speed_m_s: v,
+            phase_lag: Some(0.5),
+            steps: 10,
+            swing_s: cat::swing(0.6),
+            stance_s: cat::stance(0.6),
+            period_s: 0.6,
+            aep_m: 0.04,
+            clearance: 1.0,
+        };
+        let perfect: Vec<_> = o
+            .psi
+            .iter()
+            .map(|&p| walk(p, Objective::target_speed(p)))
+            .collect();
+        assert!(score(&perfect, &o).total.abs() < 1e-12);
+        let mut r = perfect.clone();
+        r[0] = RunFigures {
+            fallen: true,
+            t_end_s: 3.0,
+            walked_s: 2.5,
+            steps: 0,
+            phase_lag: None,
+            speed_m_s: 0.15,
+            clearance: 0.0,
+            ..r[0].clone()
+        };
+        let s = score(&r, &o);
+        assert!((s.fall - 75.0).abs() < 1e-9);
+        assert!((s.steps - 35.0).abs() < 1e-9);
+        assert!((s.alternation - 5.0).abs() < 1e-9);
+        assert!((s.clearance - 10.0).abs() < 1e-9);
+        assert_eq!((s.speed, s.cat, s.monotonic), (0.0, 0.0, 0.0));
+        // Slower at higher Psi: the monotonicity part.
+        let mut r = perfect.clone();
+        r[3].speed_m_s = r[2].speed_m_s - 0.1;
+        let s = score(&r, &o);
+        assert!((s.monotonic - 20.0 * 0.12).abs() < 1e-9, "{s:?}");
+        assert!(
+            (s.speed - 50.0 * (Objective::target_speed(0.45) - r[3].speed_m_s).powi(2)).abs()
+                < 1e-9
+        );
+    }
+
+    /// A cheap stand-in for the simulation, so the driver's checkpointing can be tested fast.
+    fn sphere(u: &[f64]) -> Result<Evaluation> {
+        let f: f64 = u.iter().map(|x| (x - 0.3).powi(2)).sum();
+        let mut parts = Parts {
+            speed: f,
+            ..Parts::default()
+        };
+        parts.sum();
+        Ok(Evaluation {
+            parts,
+            runs: Vec::new(),
+        })
+    }
+
+    #[test]
+    fn checkpoint_and_resume_give_the_uninterrupted_result() {
+        let space = Space::load(None).unwrap();
+        let start = sphere(&space.start()).unwrap();
+        let dir = std::env::temp_dir().join(format!("felis-tune-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("ck.json");
+        let budget = 30 * Cmaes::new(&space.start(), space.sigma0, None, 5).k.lambda;
+        // Uninterrupted.
+        let mut straight = Checkpoint::new(&space, 5, start.clone());
+        search(&mut straight, budget, sphere, |_| Ok(())).unwrap();
+        assert_eq!(straight.es.generation, 30);
+        assert!(
+            straight.best.f < 0.5 * start.parts.total,
+            "{} vs {}",
+            straight.best.f,
+            start.parts.total
+        );
+        // Stopped after 12 generations (as by Ctrl-C after its checkpoint), then resumed.
+        let mut first = Checkpoint::new(&space, 5, start.clone());
+        search(&mut first, budget, sphere, |ck| {
+            ck.write(&path)?;
+            if ck.es.generation == 12 {
+                bail!("interrupted");
+            }
+            Ok(())
+        })
+        .unwrap_err();
+        let mut resumed = Checkpoint::read(&path, &space, 5).unwrap();
+        assert_eq!(resumed.es.generation, 12);
+        search(&mut resumed, budget, sphere, |_| Ok(())).unwrap();
+        // The search state and the best point are exact through JSON; the displayed
+        // figures (parts, history) are plain JSON numbers, equal to the digits shown.
+        assert_eq!(resumed.es, straight.es);
+        assert_eq!(
+            (resumed.best.f.to_bits(), &resumed.best.x),
+            (straight.best.f.to_bits(), &straight.best.x)
+        );
+        assert_eq!(resumed.best.generation, straight.best.generation);
+        assert_eq!(resumed.evaluations, straight.evaluations);
+        assert_eq!(resumed.history.len(), straight.history.len());
+        // A checkpoint of another seed or space is refused.
+        assert!(Checkpoint::read(&path, &space, 6)
+            .unwrap_err()
+            .to_string()
+            .contains("seed 5"));
+        let other = Space::from_json(
+            "o.json",
+            r#"{"free": [{"path": "body.muscles.IP.fmax", "lo": 40, "hi": 320}]}"#,
+        )
+        .unwrap();
+        assert!(Checkpoint::read(&path, &other, 5)
+            .unwrap_err()
+            .to_string()
+            .contains("another space file"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
