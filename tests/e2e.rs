@@ -514,3 +514,106 @@ fn recording_reads_back_with_the_dataframe_query() {
     assert!((119..=122).contains(&figure), "{figure} stick-figure rows");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn felis(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args(args)
+        .output()
+        .expect("run felis")
+}
+
+/// A tiny search (two free values, short runs) through the real binary: an interrupted
+/// and resumed search writes the same set as an uninterrupted one, the set loads in
+/// `felis run`, and bad inputs are clear errors.
+#[test]
+fn tune_resumes_to_the_same_set_and_the_set_runs() {
+    let dir = temp_dir("tune");
+    let space = dir.join("space.json");
+    std::fs::write(
+        &space,
+        r#"{"base": "spec", "objective": {"psi": [0.1, 0.3], "duration_s": 1.5, "window_start_s": 0.5},
+            "free": [{"path": "body.muscles.VL.fmax", "lo": 80, "hi": 640, "scale": "log"},
+                     {"path": "body.joints.limits_deg.knee.extend", "lo": 0, "hi": 70}]}"#,
+    )
+    .unwrap();
+    let space = space.to_str().unwrap();
+    let out = |tag: &str| dir.join(tag).join("t.json");
+    let tune = |tag: &str, budget: &str, extra: &[&str]| {
+        let o = out(tag);
+        let mut args = vec!["tune", "--space", space, "--budget", budget, "--seed", "3"];
+        args.extend(["--out", o.to_str().unwrap(), "--quiet"]);
+        args.extend(extra);
+        let r = felis(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    };
+    tune("straight", "12", &[]);
+    // Stopped after its first generation, then resumed to the full budget.
+    tune("resumed", "6", &[]);
+    tune("resumed", "12", &["--resume"]);
+    let set = std::fs::read_to_string(out("straight")).unwrap();
+    assert_eq!(set, std::fs::read_to_string(out("resumed")).unwrap());
+    let v: Value = serde_json::from_str(&set).unwrap();
+    assert_eq!(v["base"], "spec");
+    for (path, p) in v["overrides"].as_object().unwrap() {
+        assert_eq!(p["source"], "tuned", "{path}");
+    }
+    let report: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("straight").join("t.report.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(report["evaluations"], 12);
+    assert!(report["after"]["parts"]["total"].is_number());
+    assert!(dir.join("straight").join("t.report.md").is_file());
+    // The result is an ordinary parameter set.
+    let o = out("straight");
+    let r = felis(&[
+        "run",
+        "--params",
+        o.to_str().unwrap(),
+        "--psi",
+        "0.2",
+        "--duration",
+        "0.5",
+        "--json",
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let run: Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(run["params"], "t");
+    // A checkpoint of another seed is refused; so is a bad space file.
+    let r = felis(&[
+        "tune",
+        "--space",
+        space,
+        "--budget",
+        "12",
+        "--seed",
+        "4",
+        "--out",
+        o.to_str().unwrap(),
+        "--resume",
+    ]);
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("seed 3, not 4"));
+    let bad = dir.join("bad.json");
+    std::fs::write(
+        &bad,
+        r#"{"free": [{"path": "body.muscles.XX.fmax", "lo": 1, "hi": 2}]}"#,
+    )
+    .unwrap();
+    let r = felis(&[
+        "tune",
+        "--space",
+        bad.to_str().unwrap(),
+        "--budget",
+        "6",
+        "--out",
+        o.to_str().unwrap(),
+    ]);
+    assert!(!r.status.success());
+    let msg = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        msg.contains("bad.json: free[0].path: unknown parameter body.muscles.XX.fmax"),
+        "{msg}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -47,6 +47,10 @@ enum Cmd {
         /// Output folder.
         #[arg(long, default_value = "docs/results")]
         out: std::path::PathBuf,
+        /// Parameter set (name or file) for the experiments that use the default set
+        /// (sweep, fig9, perturb); the oscillator experiment keeps its own.
+        #[arg(long)]
+        params: Option<String>,
     },
     /// Tune free parameters with CMA-ES against the study's results; writes a named set
     /// (an overlay, values sourced `tuned`) and its report. See README, "Tuning".
@@ -648,8 +652,8 @@ fn main() -> Result<()> {
             common,
             ..
         }) => run_experiment(&name, common.json)?,
-        Cmd::Report { out } => {
-            let results = report::compute(false)?;
+        Cmd::Report { out, params } => {
+            let results = report::compute(false, params.as_deref())?;
             report::write(&results, &out)?;
             eprintln!("felis: wrote {}", out.display());
         }

@@ -1142,11 +1142,19 @@ pub struct Results {
     pub oscillator: (Experiment, Run),
 }
 
-/// Run the four shipped experiments.
-pub fn compute(quiet: bool) -> Result<Results> {
+/// Run the four shipped experiments. `params` (a set name or file) replaces the set of
+/// every experiment that uses the default one; the oscillator experiment keeps its own,
+/// a different NPG.
+pub fn compute(quiet: bool, params: Option<&str>) -> Result<Results> {
     let exps: Vec<Experiment> = ["sweep", "fig9", "perturb", "oscillator"]
         .iter()
-        .map(|n| load(n))
+        .map(|n| {
+            let mut e = load(n)?;
+            if let Some(p) = params.filter(|_| e.params == felis_sim::params::DEFAULT_SET) {
+                e.params = p.to_string();
+            }
+            Ok(e)
+        })
         .collect::<Result<_>>()?;
     let mut all = Vec::new();
     let mut counts = Vec::new();
