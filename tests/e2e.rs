@@ -579,6 +579,15 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let run: Value = serde_json::from_slice(&r.stdout).unwrap();
     assert_eq!(run["params"], "t");
+    // One candidate's evaluation as a job: the same objective as the report's.
+    let r = felis(&["tune", "--space", space, "--evaluate", o.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let e: Value = serde_json::from_slice(&r.stdout).unwrap();
+    let (a, b) = (
+        e["parts"]["total"].as_f64().unwrap(),
+        report["after"]["parts"]["total"].as_f64().unwrap(),
+    );
+    assert!((a - b).abs() <= 1e-9 * a.abs().max(1.0), "{a} vs {b}");
     // A checkpoint of another seed is refused; so is a bad space file.
     let r = felis(&[
         "tune",

@@ -189,14 +189,18 @@ struct TuneArgs {
     space: Option<std::path::PathBuf>,
     /// Number of candidate evaluations (whole generations; the start and the result are
     /// evaluated once more each).
-    #[arg(long)]
-    budget: usize,
+    #[arg(long, required_unless_present = "evaluate")]
+    budget: Option<usize>,
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Output parameter set, e.g. params/NAME.json (NAME.report.json and .md beside it,
     /// the checkpoint in NAME.checkpoint.json).
-    #[arg(long)]
-    out: std::path::PathBuf,
+    #[arg(long, required_unless_present = "evaluate")]
+    out: Option<std::path::PathBuf>,
+    /// Instead of searching, print the objective (parts and runs) of this parameter set
+    /// as JSON: one candidate's evaluation, a job for an external scheduler.
+    #[arg(long, conflicts_with_all = ["budget", "out", "resume"])]
+    evaluate: Option<String>,
     /// Continue the search from the output's checkpoint.
     #[arg(long)]
     resume: bool,
@@ -723,11 +727,20 @@ fn main() -> Result<()> {
                 })
             );
         }
+        Cmd::Tune(TuneArgs {
+            space,
+            evaluate: Some(set),
+            ..
+        }) => {
+            let space = tune::Space::load(space.as_deref())?;
+            let e = tune::evaluate(&load_params(&set)?, &space.objective)?;
+            println!("{}", serde_json::to_string_pretty(&e)?);
+        }
         Cmd::Tune(a) => tune::run(&tune::Args {
             space: a.space,
-            budget: a.budget,
+            budget: a.budget.context("--budget is required")?,
             seed: a.seed,
-            out: a.out,
+            out: a.out.context("--out is required")?,
             resume: a.resume,
             quiet: a.quiet,
         })?,
