@@ -843,8 +843,8 @@ fn finish(space: &Space, ck: &Checkpoint, a: &Args, name: &str, wall_s: f64) -> 
         overrides.insert(
             f.entry.path.clone(),
             serde_json::json!({"value": v, "source": "tuned",
-                "ref": format!("{reference}; start {} ({:?}), bounds [{}, {}] {:?}",
-                    f.start.value, f.start.source, f.entry.lo, f.entry.hi, f.entry.scale).to_lowercase()}),
+                "ref": format!("{reference}; start {} ({}), bounds [{}, {}] {}",
+                    f.start.value, name_of(&f.start.source), f.entry.lo, f.entry.hi, name_of(&f.entry.scale))}),
         );
         changes.push(Change {
             path: f.entry.path.clone(),
@@ -906,6 +906,14 @@ fn finish(space: &Space, ck: &Checkpoint, a: &Args, name: &str, wall_s: f64) -> 
         md_path.display()
     );
     Ok(())
+}
+
+/// An enum's name as its JSON spells it (`fallback`, `log`).
+fn name_of(v: &impl Serialize) -> String {
+    serde_json::to_value(v)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
 }
 
 /// One changed value.
@@ -1013,8 +1021,14 @@ impl TuneReport {
             };
             let _ = writeln!(
                 s,
-                "| `{}` | {} | {:?} | {} | {ratio} | [{}, {}] | {:?} |",
-                c.path, c.start, c.start_source, c.tuned, c.lo, c.hi, c.scale
+                "| `{}` | {} | {} | {} | {ratio} | [{}, {}] | {} |",
+                c.path,
+                c.start,
+                name_of(&c.start_source),
+                c.tuned,
+                c.lo,
+                c.hi,
+                name_of(&c.scale)
             );
         }
         let _ = writeln!(s, "\n## Search history\n\n| generation | evaluations | best of generation | best so far | sigma |\n|---|---|---|---|---|");
