@@ -3,10 +3,12 @@
 
 mod api;
 mod bench;
+mod cmaes;
 mod live;
 mod plot;
 mod report;
 mod rerun_log;
+mod tune;
 mod web;
 
 use anyhow::{bail, Context, Result};
@@ -47,7 +49,14 @@ enum Cmd {
         /// Output folder.
         #[arg(long, default_value = "docs/results")]
         out: std::path::PathBuf,
+        /// Parameter set (name or file) for the experiments that use the default set
+        /// (sweep, fig9, perturb); the oscillator experiment keeps its own.
+        #[arg(long)]
+        params: Option<String>,
     },
+    /// Tune free parameters with CMA-ES against the study's results; writes a named set
+    /// (an overlay, values sourced `tuned`) and its report. See README, "Tuning".
+    Tune(TuneArgs),
     /// Print a parameter set (resolved) as JSON.
     Params {
         #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
@@ -199,6 +208,34 @@ struct SweepArgs {
     psi: String,
     #[command(flatten)]
     common: Common,
+}
+
+#[derive(Args)]
+struct TuneArgs {
+    /// Search space file (free parameters, bounds, objective); default: the shipped
+    /// tune/space.json (embedded).
+    #[arg(long)]
+    space: Option<std::path::PathBuf>,
+    /// Number of candidate evaluations (whole generations; the start and the result are
+    /// evaluated once more each).
+    #[arg(long, required_unless_present = "evaluate")]
+    budget: Option<usize>,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output parameter set, e.g. params/NAME.json (NAME.report.json and .md beside it,
+    /// the checkpoint in NAME.checkpoint.json).
+    #[arg(long, required_unless_present = "evaluate")]
+    out: Option<std::path::PathBuf>,
+    /// Instead of searching, print the objective (parts and runs) of this parameter set
+    /// as JSON: one candidate's evaluation, a job for an external scheduler.
+    #[arg(long, conflicts_with_all = ["budget", "out", "resume"])]
+    evaluate: Option<String>,
+    /// Continue the search from the output's checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar; one line per generation on stderr.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args)]
@@ -564,8 +601,8 @@ fn main() -> Result<()> {
             common,
             ..
         }) => run_experiment(&name, common.json)?,
-        Cmd::Report { out } => {
-            let results = report::compute(false)?;
+        Cmd::Report { out, params } => {
+            let results = report::compute(false, params.as_deref())?;
             report::write(&results, &out)?;
             eprintln!("felis: wrote {}", out.display());
         }
@@ -636,6 +673,23 @@ fn main() -> Result<()> {
                 })
             );
         }
+        Cmd::Tune(TuneArgs {
+            space,
+            evaluate: Some(set),
+            ..
+        }) => {
+            let space = tune::Space::load(space.as_deref())?;
+            let e = tune::evaluate(&load_params(&set)?, &space.objective)?;
+            println!("{}", serde_json::to_string_pretty(&e)?);
+        }
+        Cmd::Tune(a) => tune::run(&tune::Args {
+            space: a.space,
+            budget: a.budget.context("--budget is required")?,
+            seed: a.seed,
+            out: a.out.context("--out is required")?,
+            resume: a.resume,
+            quiet: a.quiet,
+        })?,
         Cmd::Params { params } => println!("{}", load_params(&params)?.to_json()),
         Cmd::Diff { a, b } => print!("{}", diff_table(&load_params(&a)?, &load_params(&b)?)),
     }
