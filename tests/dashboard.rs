@@ -1,9 +1,10 @@
 //! The dashboard in a real headless Chromium (Debian's `chromium` and `chromium-driver`,
 //! installed by .ci/run), driven over WebDriver against the real `felis serve` on loopback.
+mod common;
+use common::{free_port, Server};
 use fantoccini::key::Key;
 use fantoccini::{Client, ClientBuilder, Locator};
 use serde_json::{json, Value};
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -12,14 +13,6 @@ const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// Every wait in this test gives up after this long.
 const TIMEOUT: Duration = Duration::from_secs(20);
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// A child process killed when dropped (SIGTERM, as Ctrl-C would).
 struct Proc(Child);
@@ -32,40 +25,17 @@ impl Drop for Proc {
 }
 
 /// `felis serve` on a fixed loopback port (fixed so that a restart comes back on it).
-fn serve(port: u16, rec_dir: &Path) -> Proc {
+fn serve(port: u16, rec_dir: &Path) -> Server {
     let rerun_port = free_port().to_string();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
-        .args(["serve", "--bind", &format!("127.0.0.1:{port}")])
-        .args(["--rerun-port", &rerun_port])
-        .args(["--recordings-dir", rec_dir.to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start felis serve");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    assert!(line.starts_with("felis: listening on"), "{line:?}");
-    Proc(child)
-}
-
-fn call(method: &str, url: &str, body: Option<Value>) -> (u16, Value) {
-    let req = ureq::request(method, url).timeout(Duration::from_secs(10));
-    let res = match body {
-        Some(b) => req.send_json(b),
-        None => req.call(),
-    };
-    let resp = match res {
-        Ok(r) | Err(ureq::Error::Status(_, r)) => r,
-        Err(e) => panic!("{method} {url}: {e}"),
-    };
-    (resp.status(), resp.into_json().unwrap_or(Value::Null))
-}
-
-fn get(url: &str) -> Value {
-    let (s, v) = call("GET", url, None);
-    assert_eq!(s, 200, "GET {url}: {v}");
-    v
+    Server::start_on(
+        &format!("127.0.0.1:{port}"),
+        &[
+            "--rerun-port",
+            &rerun_port,
+            "--recordings-dir",
+            rec_dir.to_str().unwrap(),
+        ],
+    )
 }
 
 /// Poll `f` until it returns Some, or fail naming `what`.
@@ -202,11 +172,11 @@ async fn dashboard_in_headless_chromium() {
         "uPlot loaded"
     );
     // Unknown API routes are still JSON 404s next to the page's routes.
-    let (s, v) = call("GET", &format!("{base}/api/nope"), None);
+    let (s, v) = server.call("GET", "/api/nope", None);
     assert_eq!((s, v["error"].as_str()), (404, Some("no such route")));
 
     // The Rerun link names the server's live stream.
-    let rerun_url = get(&format!("{base}/api/info"))["rerun_url"]
+    let rerun_url = server.get("/api/info")["rerun_url"]
         .as_str()
         .unwrap()
         .to_string();
@@ -219,7 +189,7 @@ async fn dashboard_in_headless_chromium() {
 
     // Walking: per leg an NPG phase and the active synergies.
     let walking = until("the model to walk", || async {
-        let s = get(&format!("{base}/api/state"));
+        let s = server.get("/api/state");
         (s["t"].as_f64().unwrap() > 2.0).then_some(s)
     })
     .await;
@@ -243,7 +213,7 @@ async fn dashboard_in_headless_chromium() {
     }
     let want = psi0 + 0.10;
     until("the server's Psi to follow the slider", || async {
-        let p = get(&format!("{base}/api/state"))["psi"].as_f64().unwrap();
+        let p = server.get("/api/state")["psi"].as_f64().unwrap();
         ((p - want).abs() < 1e-9).then_some(())
     })
     .await;
@@ -261,7 +231,7 @@ async fn dashboard_in_headless_chromium() {
         .await
         .unwrap();
     let p = until("the server to report the push", || async {
-        let p = get(&format!("{base}/api/state"))["perturbation"].clone();
+        let p = server.get("/api/state")["perturbation"].clone();
         (!p.is_null()).then_some(p)
     })
     .await;
@@ -280,7 +250,7 @@ async fn dashboard_in_headless_chromium() {
     .await;
 
     // Pause, resume and the rate, each seen by the server.
-    let state = || get(&format!("{base}/api/state"));
+    let state = || server.get("/api/state");
     c.find(Locator::Id("pause"))
         .await
         .unwrap()
@@ -350,7 +320,7 @@ async fn dashboard_in_headless_chromium() {
         .await
         .unwrap();
     until("the server to record", || async {
-        let s = get(&format!("{base}/api/state"));
+        let s = server.get("/api/state");
         (s["recording"] == "dash_walk").then_some(())
     })
     .await;
@@ -385,7 +355,7 @@ async fn dashboard_in_headless_chromium() {
     let mut bytes = Vec::new();
     std::io::Read::read_to_end(&mut rrd.into_reader(), &mut bytes).unwrap();
     assert!(bytes.len() > 1000, "{} bytes", bytes.len());
-    let listed = get(&format!("{base}/api/recordings"));
+    let listed = server.get("/api/recordings");
     assert_eq!(listed["recordings"][0]["name"], "dash_walk", "{listed}");
     assert_eq!(listed["current"], Value::Null);
 
@@ -429,11 +399,8 @@ async fn dashboard_in_headless_chromium() {
     // starts a new run and the banner goes.
     let hidden = "return document.getElementById('fallen').hidden";
     assert_eq!(js(&c, hidden).await, true, "no banner while walking");
-    let (s, v) = call(
-        "POST",
-        &format!("{base}/api/perturb"),
-        Some(json!({"body": "pelvis", "force": [0.0, -50.0], "duration_s": 1.0})),
-    );
+    let push = json!({"body": "pelvis", "force": [0.0, -50.0], "duration_s": 1.0});
+    let (s, v) = server.call("POST", "/api/perturb", Some(&push.to_string()));
     assert_eq!(s, 200, "{v}");
     let banner = until("the fall banner", || async {
         let t = text(&c, "#fallen").await;
@@ -463,7 +430,7 @@ async fn dashboard_in_headless_chromium() {
         (js(&c, hidden).await == true).then_some(())
     })
     .await;
-    let s = get(&format!("{base}/api/state"));
+    let s = server.get("/api/state");
     assert_eq!(s["fallen"], false, "{s}");
     assert!(s["t"].as_f64().unwrap() < 5.0, "a new run: {s}");
 
@@ -484,7 +451,7 @@ async fn dashboard_in_headless_chromium() {
     // A fresh run: simulated time started again, and the page follows it.
     until("the page to show the new run", || async {
         let t = js(&c, "return latest.t").await.as_f64().unwrap();
-        let now = get(&format!("{base}/api/state"))["t"].as_f64().unwrap();
+        let now = server.get("/api/state")["t"].as_f64().unwrap();
         (t <= now && now < 5.0).then_some(())
     })
     .await;

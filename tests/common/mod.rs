@@ -13,9 +13,15 @@ pub struct Server {
 }
 
 impl Server {
+    /// On an ephemeral loopback port.
     pub fn start(args: &[&str]) -> Self {
+        Self::start_on("127.0.0.1:0", args)
+    }
+
+    /// On a given address (a fixed port lets a restarted server come back on it).
+    pub fn start_on(bind: &str, args: &[&str]) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
-            .args(["serve", "--bind", "127.0.0.1:0"])
+            .args(["serve", "--bind", bind])
             .args(args)
             .stdout(Stdio::piped())
             .spawn()
