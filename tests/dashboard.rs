@@ -402,9 +402,15 @@ async fn dashboard_in_headless_chromium() {
     let push = json!({"body": "pelvis", "force": [0.0, -50.0], "duration_s": 1.0});
     let (s, v) = server.call("POST", "/api/perturb", Some(&push.to_string()));
     assert_eq!(s, 200, "{v}");
+    // One script call: read apart, the text could come from before the banner showed
+    // (innerText of a hidden element is its bare textContent, without the reason).
     let banner = until("the fall banner", || async {
-        let t = text(&c, "#fallen").await;
-        (js(&c, hidden).await == false).then_some(t)
+        let v = js(
+            &c,
+            "const e = document.getElementById('fallen'); return e.hidden ? null : e.innerText",
+        )
+        .await;
+        v.as_str().map(str::to_string)
     })
     .await;
     // (Which limit it crosses first depends on the phase the push meets, in wall time.)
