@@ -287,6 +287,8 @@ pub struct Weights {
     pub monotonic: f64,
     pub clearance: f64,
     pub cat: f64,
+    /// 0 by default, so that spaces written before it keep their objective.
+    pub short_period: f64,
     pub bounds: f64,
 }
 
@@ -312,6 +314,7 @@ impl Default for Weights {
             monotonic: 20.0,
             clearance: 10.0,
             cat: 20.0,
+            short_period: 0.0,
             bounds: 100.0,
         }
     }
@@ -357,6 +360,7 @@ impl Objective {
             ("monotonic", w.monotonic),
             ("clearance", w.clearance),
             ("cat", w.cat),
+            ("short_period", w.short_period),
             ("bounds", w.bounds),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -395,6 +399,10 @@ pub struct Parts {
     /// cat x ((swing - cat swing(T))^2 + (stance - cat stance(T))^2) / T^2 at the run's
     /// period T (Halbertsma 1983), per stepping run.
     pub cat: f64,
+    /// short_period x ((0.57 s - T) / 0.57 s)^2 for a run's period T below the cat data's
+    /// shortest cycle (Halbertsma 1983), per stepping run: a hop of short, fast cycles can
+    /// otherwise match the cat fits extrapolated.
+    pub short_period: f64,
     /// bounds x squared distance of the candidate outside its box (search coordinates).
     pub bounds: f64,
 }
@@ -408,10 +416,11 @@ impl Parts {
             + self.monotonic
             + self.clearance
             + self.cat
+            + self.short_period
             + self.bounds;
     }
 
-    pub fn named(&self) -> [(&'static str, f64); 9] {
+    pub fn named(&self) -> [(&'static str, f64); 10] {
         [
             ("total", self.total),
             ("fall", self.fall),
@@ -421,6 +430,7 @@ impl Parts {
             ("monotonic", self.monotonic),
             ("clearance", self.clearance),
             ("cat", self.cat),
+            ("short_period", self.short_period),
             ("bounds", self.bounds),
         ]
     }
@@ -538,6 +548,8 @@ pub fn score(runs: &[RunFigures], o: &Objective) -> Parts {
             s.cat += w.cat
                 * ((r.swing_s - cat::swing(t)).powi(2) + (r.stance_s - cat::stance(t)).powi(2))
                 / (t * t);
+            let t_min = cat::T_RANGE.0;
+            s.short_period += w.short_period * ((t_min - t) / t_min).max(0.0).powi(2);
         }
         s.steps += w.steps * steps;
         s.alternation += w.alternation * r.phase_lag.map_or(0.5, |l| (l - 0.5).abs());
@@ -1166,6 +1178,19 @@ mod tests {
             (s.speed - 50.0 * (Objective::target_speed(0.45) - r[3].speed_m_s).powi(2)).abs()
                 < 1e-9
         );
+        // A hop of short cycles, weighed only when the space asks for it.
+        let mut r = perfect.clone();
+        r[1].period_s = 0.285;
+        assert_eq!(score(&r, &o).short_period, 0.0);
+        let o = Objective {
+            weights: Weights {
+                short_period: 100.0,
+                ..Weights::default()
+            },
+            ..Objective::default()
+        };
+        assert!((score(&r, &o).short_period - 100.0 * 0.25).abs() < 1e-9);
+        assert_eq!(score(&perfect, &o).short_period, 0.0);
     }
 
     /// A cheap stand-in for the simulation, so the driver's checkpointing can be tested fast.
