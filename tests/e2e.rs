@@ -505,3 +505,37 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The shipped search from the spec's body (docs/tuning.md) walks: no fall, alternating,
+/// faster at higher Psi. Guards the set against changes of the model under it.
+#[test]
+fn the_shipped_walking_search_result_walks() {
+    let set = concat!(env!("CARGO_MANIFEST_DIR"), "/../params/spec-tuned-w1.json");
+    let run = |psi: &str| -> Value {
+        let r = felis(&[
+            "run",
+            "--params",
+            set,
+            "--psi",
+            psi,
+            "--duration",
+            "10",
+            "--warmup",
+            "3",
+            "--json",
+        ]);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        serde_json::from_slice(&r.stdout).unwrap()
+    };
+    let (slow, fast) = (run("0.05"), run("0.45"));
+    for r in [&slow, &fast] {
+        assert_eq!(r["fallen"], false, "{r}");
+        let lag = r["phase_lag"].as_f64().unwrap();
+        assert!((lag - 0.5).abs() < 0.1, "phase lag {lag}: {r}");
+    }
+    let v = |r: &Value| r["speed_m_s"].as_f64().unwrap();
+    assert!(
+        v(&slow) > 0.15 && v(&fast) > v(&slow) + 0.1,
+        "{slow}\n{fast}"
+    );
+}

@@ -1077,6 +1077,23 @@ mod tests {
     }
 
     #[test]
+    fn the_walking_space_frees_the_same_values_and_weighs_short_cycles() {
+        let default = Space::load(None).unwrap();
+        let walk = concat!(env!("CARGO_MANIFEST_DIR"), "/../tune/space-walk.json");
+        let s = Space::load(Some(Path::new(walk))).unwrap();
+        let paths = |s: &Space| {
+            s.free
+                .iter()
+                .map(|f| f.entry.path.clone())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(paths(&s), paths(&default));
+        assert_eq!(s.objective.weights.short_period, 100.0);
+        assert_eq!(s.objective.weights.alternation, 100.0);
+        assert_eq!(default.objective.weights.short_period, 0.0);
+    }
+
+    #[test]
     fn coordinates_map_onto_the_bounds() {
         let free = |scale| Free {
             entry: FreeEntry {
