@@ -73,6 +73,11 @@ async fn text(c: &Client, css: &str) -> String {
         .to_string()
 }
 
+/// Click the element the locator finds.
+async fn click(c: &Client, at: Locator<'_>) {
+    c.find(at).await.unwrap().click().await.unwrap();
+}
+
 /// chromedriver on a free port, and a WebDriver session in a fresh headless Chromium.
 async fn browser(profile: &Path) -> (Proc, Client) {
     for bin in [CHROMIUM, CHROMEDRIVER] {
@@ -224,12 +229,7 @@ async fn dashboard_in_headless_chromium() {
     let impulse = c.find(Locator::Id("impulse")).await.unwrap();
     impulse.clear().await.unwrap();
     impulse.send_keys("0.4").await.unwrap();
-    c.find(Locator::Css("[data-push=forward]"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Css("[data-push=forward]")).await;
     let p = until("the server to report the push", || async {
         let p = server.get("/api/state")["perturbation"].clone();
         (!p.is_null()).then_some(p)
@@ -251,22 +251,12 @@ async fn dashboard_in_headless_chromium() {
 
     // Pause, resume and the rate, each seen by the server.
     let state = || server.get("/api/state");
-    c.find(Locator::Id("pause"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Id("pause")).await;
     until("the server to pause", || async {
         (state()["paused"] == true).then_some(())
     })
     .await;
-    c.find(Locator::Id("resume"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Id("resume")).await;
     until("the server to resume", || async {
         (state()["paused"] == false).then_some(())
     })
@@ -287,12 +277,7 @@ async fn dashboard_in_headless_chromium() {
     let name = c.find(Locator::Id("rec-name")).await.unwrap();
     name.clear().await.unwrap();
     name.send_keys("../x").await.unwrap();
-    c.find(Locator::Id("rec-start"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Id("rec-start")).await;
     let err = until("the error to show", || async {
         let t = text(&c, "#errors").await;
         (!t.is_empty()).then_some(t)
@@ -302,23 +287,13 @@ async fn dashboard_in_headless_chromium() {
         err.contains("422") && err.contains("field: name") && err.contains("1-64 characters"),
         "{err}"
     );
-    c.find(Locator::Css("#errors .error button"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Css("#errors .error button")).await;
     assert_eq!(text(&c, "#errors").await, "");
 
     // Record for a moment, stop, and find it in the list with a download link.
     name.clear().await.unwrap();
     name.send_keys("dash_walk").await.unwrap();
-    c.find(Locator::Id("rec-start"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Id("rec-start")).await;
     until("the server to record", || async {
         let s = server.get("/api/state");
         (s["recording"] == "dash_walk").then_some(())
@@ -332,12 +307,7 @@ async fn dashboard_in_headless_chromium() {
     })
     .await;
     tokio::time::sleep(Duration::from_millis(1000)).await;
-    c.find(Locator::Id("rec-stop"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Id("rec-stop")).await;
     // One script call: the list is re-rendered on each refresh, so a found element can go
     // stale before a second call reads it.
     let href = until("the download link", || async {
@@ -426,12 +396,7 @@ async fn dashboard_in_headless_chromium() {
         c.screenshot().await.unwrap(),
     )
     .unwrap();
-    c.find(Locator::Id("fallen-reset"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(&c, Locator::Id("fallen-reset")).await;
     until("the banner to go", || async {
         (js(&c, hidden).await == true).then_some(())
     })
