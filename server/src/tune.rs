@@ -304,6 +304,23 @@ impl Default for Objective {
     }
 }
 
+impl Weights {
+    /// Each weight by its part's name, in the order of [`Parts::named`] after `total`.
+    pub fn named(&self) -> [(&'static str, f64); 9] {
+        [
+            ("fall", self.fall),
+            ("steps", self.steps),
+            ("alternation", self.alternation),
+            ("speed", self.speed),
+            ("monotonic", self.monotonic),
+            ("clearance", self.clearance),
+            ("cat", self.cat),
+            ("short_period", self.short_period),
+            ("bounds", self.bounds),
+        ]
+    }
+}
+
 impl Default for Weights {
     fn default() -> Self {
         Self {
@@ -351,18 +368,7 @@ impl Objective {
         if self.dt_s.is_some_and(|dt| !(dt > 0.0 && dt <= 0.005)) {
             return bad("dt_s", "must be in (0, 0.005] s");
         }
-        let w = &self.weights;
-        for (name, v) in [
-            ("fall", w.fall),
-            ("steps", w.steps),
-            ("alternation", w.alternation),
-            ("speed", w.speed),
-            ("monotonic", w.monotonic),
-            ("clearance", w.clearance),
-            ("cat", w.cat),
-            ("short_period", w.short_period),
-            ("bounds", w.bounds),
-        ] {
+        for (name, v) in self.weights.named() {
             if !(v.is_finite() && v >= 0.0) {
                 return Err((format!("weights.{name}"), "must be >= 0".into()));
             }
@@ -409,15 +415,7 @@ pub struct Parts {
 
 impl Parts {
     fn sum(&mut self) {
-        self.total = self.fall
-            + self.steps
-            + self.alternation
-            + self.speed
-            + self.monotonic
-            + self.clearance
-            + self.cat
-            + self.short_period
-            + self.bounds;
+        self.total = self.named()[1..].iter().map(|(_, v)| v).sum();
     }
 
     pub fn named(&self) -> [(&'static str, f64); 10] {
@@ -987,15 +985,18 @@ impl TuneReport {
             s,
             "## Objective parts\n\n| part | weight | before | after |\n|---|---|---|---|"
         );
-        let w = serde_json::to_value(&o.weights).expect("serialises");
-        for ((name, b), (_, a)) in self
+        let weights = [("total", None)]
+            .into_iter()
+            .chain(o.weights.named().map(|(n, w)| (n, Some(w))));
+        for (((name, b), (_, a)), (_, w)) in self
             .before
             .parts
             .named()
             .iter()
             .zip(self.after.parts.named())
+            .zip(weights)
         {
-            let weight = w.get(name).map_or("".into(), |v| v.to_string());
+            let weight = w.map_or(String::new(), |w| format!("{w:?}"));
             let _ = writeln!(s, "| {name} | {weight} | {b:.3} | {a:.3} |");
         }
         for (label, e) in [("before", &self.before), ("after", &self.after)] {
