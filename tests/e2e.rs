@@ -401,6 +401,13 @@ fn felis(args: &[&str]) -> std::process::Output {
         .expect("run felis")
 }
 
+/// `felis` that must succeed (its stderr in the message if not), with its stdout as JSON.
+fn felis_json(args: &[&str]) -> Value {
+    let r = felis(args);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    serde_json::from_slice(&r.stdout).expect("JSON on stdout")
+}
+
 /// A tiny search (two free values, short runs) through the real binary: an interrupted
 /// and resumed search writes the same set as an uninterrupted one, the set loads in
 /// `felis run`, and bad inputs are clear errors.
@@ -445,7 +452,7 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
     assert!(dir.join("straight").join("t.report.md").is_file());
     // The result is an ordinary parameter set.
     let o = out("straight");
-    let r = felis(&[
+    let run = felis_json(&[
         "run",
         "--params",
         o.to_str().unwrap(),
@@ -455,13 +462,9 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
         "0.5",
         "--json",
     ]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let run: Value = serde_json::from_slice(&r.stdout).unwrap();
     assert_eq!(run["params"], "t");
     // One candidate's evaluation as a job: the same objective as the report's.
-    let r = felis(&["tune", "--space", space, "--evaluate", o.to_str().unwrap()]);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let e: Value = serde_json::from_slice(&r.stdout).unwrap();
+    let e = felis_json(&["tune", "--space", space, "--evaluate", o.to_str().unwrap()]);
     let (a, b) = (
         e["parts"]["total"].as_f64().unwrap(),
         report["after"]["parts"]["total"].as_f64().unwrap(),
@@ -511,8 +514,8 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
 #[test]
 fn the_shipped_walking_search_result_walks() {
     let set = concat!(env!("CARGO_MANIFEST_DIR"), "/../params/spec-tuned-w1.json");
-    let run = |psi: &str| -> Value {
-        let r = felis(&[
+    let run = |psi: &str| {
+        felis_json(&[
             "run",
             "--params",
             set,
@@ -523,9 +526,7 @@ fn the_shipped_walking_search_result_walks() {
             "--warmup",
             "3",
             "--json",
-        ]);
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        serde_json::from_slice(&r.stdout).unwrap()
+        ])
     };
     let (slow, fast) = (run("0.05"), run("0.45"));
     for r in [&slow, &fast] {
