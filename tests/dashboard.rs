@@ -1,37 +1,27 @@
 //! The dashboard in a real headless Chromium (Debian's `chromium` and `chromium-driver`,
 //! installed by .ci/run), driven over WebDriver against the real `felis serve` on loopback.
 mod common;
-use common::{free_port, Server};
+use common::{browser, free_port, Server};
 use fantoccini::key::Key;
-use fantoccini::{Client, ClientBuilder, Locator};
+use fantoccini::{Client, Locator};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const CHROMIUM: &str = "/usr/bin/chromium";
-const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// Every wait in this test gives up after this long.
 const TIMEOUT: Duration = Duration::from_secs(20);
-
-/// A child process killed when dropped (SIGTERM, as Ctrl-C would).
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = Command::new("kill").arg(self.0.id().to_string()).status();
-        let _ = self.0.wait();
-    }
-}
 
 /// `felis serve` on a fixed loopback port (fixed so that a restart comes back on it).
 fn serve(port: u16, rec_dir: &Path) -> Server {
     let rerun_port = free_port().to_string();
+    let viewer_port = free_port().to_string();
     Server::start_on(
         &format!("127.0.0.1:{port}"),
         &[
             "--rerun-port",
             &rerun_port,
+            "--viewer-port",
+            &viewer_port,
             "--recordings-dir",
             rec_dir.to_str().unwrap(),
         ],
@@ -41,16 +31,9 @@ fn serve(port: u16, rec_dir: &Path) -> Server {
 /// Poll `f` until it returns Some, or fail naming `what`.
 async fn until<T, F: std::future::Future<Output = Option<T>>>(
     what: &str,
-    mut f: impl FnMut() -> F,
+    f: impl FnMut() -> F,
 ) -> T {
-    let start = Instant::now();
-    loop {
-        if let Some(v) = f().await {
-            return v;
-        }
-        assert!(start.elapsed() < TIMEOUT, "timed out waiting for {what}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    browser::until(what, TIMEOUT, f).await
 }
 
 async fn js(c: &Client, script: &str) -> Value {
@@ -78,50 +61,13 @@ async fn click(c: &Client, at: Locator<'_>) {
     c.find(at).await.unwrap().click().await.unwrap();
 }
 
-/// chromedriver on a free port, and a WebDriver session in a fresh headless Chromium.
-async fn browser(profile: &Path) -> (Proc, Client) {
-    for bin in [CHROMIUM, CHROMEDRIVER] {
-        assert!(
-            Path::new(bin).exists(),
-            "{bin} is missing: the dashboard test needs Debian's chromium and chromium-driver \
-             (apt-get install chromium chromium-driver; .ci/run installs them)"
-        );
-    }
-    let port = free_port();
-    let driver = Proc(
-        Command::new(CHROMEDRIVER)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start chromedriver"),
-    );
-    let url = format!("http://127.0.0.1:{port}");
-    until("chromedriver to listen", || async {
-        ureq::get(&format!("{url}/status")).call().ok().map(|_| ())
-    })
-    .await;
-    let mut caps = serde_json::Map::new();
-    // No sandbox: CI runs as root. The rest keeps Chromium off the (closed) network.
-    caps.insert(
-        "goog:chromeOptions".into(),
-        json!({
-            "binary": CHROMIUM,
-            "args": [
-                "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                "--no-first-run", "--disable-background-networking",
-                "--disable-component-update", "--disable-sync",
-                "--window-size=1400,1150",
-                format!("--user-data-dir={}", profile.display()),
-            ],
-        }),
-    );
-    let client = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-        .capabilities(caps)
-        .connect(&url)
-        .await
-        .expect("a WebDriver session in headless Chromium");
-    (driver, client)
+/// A fresh headless Chromium for the dashboard.
+async fn browser(profile: &Path) -> (common::Proc, Client) {
+    browser::browser(
+        profile,
+        &["--headless", "--disable-gpu", "--window-size=1400,1150"],
+    )
+    .await
 }
 
 fn out_dir() -> PathBuf {
@@ -191,6 +137,19 @@ async fn dashboard_in_headless_chromium() {
     })
     .await;
     assert!(cmd.contains(&rerun_url), "{cmd}");
+    // ... and links to the Rerun web viewer the server hosts, which answers.
+    let viewer_url = server.get("/api/info")["viewer_url"]
+        .as_str()
+        .expect("the server hosts a web viewer")
+        .to_string();
+    let href = js(&c, "return document.querySelector('#rerun-viewer').href").await;
+    assert_eq!(href.as_str(), Some(viewer_url.as_str()));
+    let page = ureq::get(&viewer_url)
+        .call()
+        .unwrap()
+        .into_string()
+        .unwrap();
+    assert!(page.contains("re_viewer"), "the viewer page: {page:.200}");
 
     // Walking: per leg an NPG phase and the active synergies.
     let walking = until("the model to walk", || async {

@@ -309,6 +309,19 @@ fn headless_recordings_are_valid_and_reproducible() {
         paths[1].to_str().unwrap(),
     ]);
     assert!(same, "two recordings of the same inputs differ: {text}");
+    // Self-describing: name, Felis version and revision, the parameter set and its hash,
+    // the protocol, as recording properties.
+    let (_, printed) = rerun_cli(&["rrd", "print", "-vv", paths[0].to_str().unwrap()]);
+    for part in [
+        "/__properties/felis",
+        "component: git_revision",
+        "/__properties/params",
+        "component: hash",
+        "/__properties/experiment",
+        "RecordingInfo:name",
+    ] {
+        assert!(printed.contains(part), "the recording lacks {part}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -358,10 +371,18 @@ fn recording_reads_back_with_the_dataframe_query() {
         .map(|p| p.to_string())
         .collect();
     for expected in [
-        "/figure/left",
-        "/figure/right",
-        "/figure/trunk",
+        "/figure/world/left",
+        "/figure/world/right",
+        "/figure/world/trunk",
+        "/figure/world/contacts",
+        "/figure/world/com",
         "/left/npg",
+        "/left/joints/angle",
+        "/left/joints/velocity",
+        "/left/ground_force",
+        "/left/muscles/velocity",
+        "/left/phase",
+        "/body/com",
         "/right/muscles/activation",
         "/left/muscles/force",
         "/left/synergies",
@@ -376,21 +397,24 @@ fn recording_reads_back_with_the_dataframe_query() {
             "{expected} missing from {paths:?}"
         );
     }
-    let rows = |entity: &str| {
+    let rows_on = |timeline: &'static str, entity: &str| {
         let mut contents = std::collections::BTreeMap::new();
         contents.insert(EntityPath::parse_forgiving(entity), None);
         engine
             .query(QueryExpression {
                 view_contents: Some(ViewContentsSelector(contents)),
-                filtered_index: Some("sim_time".into()),
+                filtered_index: Some(timeline.into()),
                 ..Default::default()
             })
             .num_rows()
     };
+    let rows = |entity: &str| rows_on("sim_time", entity);
     // 2 s of simulated time: traces at 200 Hz, the stick figure at 60 Hz.
     let traces = rows("/left/muscles/activation");
     assert!((399..=402).contains(&traces), "{traces} activation rows");
-    let figure = rows("/figure/left");
+    // The same rows on the step timeline.
+    assert_eq!(rows_on("step", "/left/muscles/activation"), traces);
+    let figure = rows("/figure/world/left");
     assert!((119..=122).contains(&figure), "{figure} stick-figure rows");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -585,4 +609,73 @@ fn robustness_scan_and_bounds_check_from_the_command_line() {
     let out = String::from_utf8_lossy(&r.stdout);
     assert!(out.contains("body.joints.limits_deg.knee.extend"), "{out}");
     assert_eq!(felis(&["params", "--check", "spec"]).status.code(), Some(0));
+}
+
+/// Wait until something listens on a loopback port.
+fn wait_listening(port: u16) {
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "nothing on {port}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// A user starts `rerun` first (it holds the port), then `felis serve`: Felis streams into
+/// that viewer instead of failing on the taken port. The viewer here is the Rerun CLI's
+/// gRPC server (headless); what reached it is read back through it.
+#[test]
+fn streams_into_a_viewer_that_holds_the_port() {
+    let dir = temp_dir("into-viewer");
+    let port = free_port();
+    let _viewer = Proc(
+        Command::new("rerun")
+            .args([
+                "--serve-grpc",
+                "--bind",
+                "127.0.0.1",
+                "--port",
+                &port.to_string(),
+            ])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("the `rerun` CLI"),
+    );
+    wait_listening(port);
+    let srv = Server::start(&[
+        "--rate",
+        "max",
+        "--rerun-port",
+        &port.to_string(),
+        "--viewer-port",
+        "0",
+    ]);
+    let info = srv.get("/api/info");
+    assert_eq!(info["rerun_into_viewer"], true, "{info}");
+    srv.wait_sim(2.0);
+    // Save what the viewer holds: a second client connects to it and records.
+    let got = dir.join("got.rrd");
+    let saver = Proc(
+        Command::new("rerun")
+            .args(["--connect", &format!("rerun+http://127.0.0.1:{port}/proxy")])
+            .args(["--port", &free_port().to_string(), "--save"])
+            .arg(&got)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_secs(5));
+    drop(saver);
+    let (_, stats) = rerun_cli(&["rrd", "stats", got.to_str().unwrap()]);
+    for entity in ["/figure/world/left", "/left/npg", "/left/muscles/force"] {
+        assert!(
+            stats.contains(entity),
+            "the viewer got no {entity}: {stats}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -183,15 +183,31 @@ async function refreshInfo() {
   try {
     const info = await api("GET", "/api/info");
     const el = $("rerun");
-    if (info.rerun_url) {
-      el.innerHTML =
-        "Open the same live stream in the Rerun viewer (<code>pip install rerun-sdk==0.36.3</code>):" +
-        "<pre id='rerun-cmd'></pre>" +
-        "<span class='hint'>This server is built without Rerun's web viewer, so none is embedded here.</span>";
-      $("rerun-cmd").textContent = `rerun --connect ${info.rerun_url}`;
-    } else {
+    el.replaceChildren();
+    if (!info.rerun_url) {
       el.textContent = "The live Rerun stream is off (felis serve --rerun-port 0).";
+      return;
     }
+    if (info.rerun_into_viewer) {
+      el.textContent = `Felis streams into the Rerun viewer that listens on ${info.rerun_url}.`;
+      return;
+    }
+    if (info.viewer_url) {
+      // The Rerun web viewer this server hosts, opened on the live stream.
+      const a = document.createElement("a");
+      a.id = "rerun-viewer";
+      a.href = info.viewer_url;
+      a.target = "_blank";
+      a.rel = "noopener";
+      a.textContent = "Open the Rerun viewer";
+      el.append(a, " (the live stream, in this browser).");
+    }
+    const p = document.createElement("div");
+    p.className = "hint";
+    p.innerHTML =
+      "Or in the native viewer (<code>pip install rerun-sdk==0.36.3</code>):<pre id='rerun-cmd'></pre>";
+    el.append(p);
+    $("rerun-cmd").textContent = `rerun --connect ${info.rerun_url}`;
   } catch (e) {
     showError(e);
   }

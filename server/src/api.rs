@@ -30,6 +30,10 @@ pub struct AppState {
     pub token: Option<Arc<str>>,
     /// The live Rerun stream's URL, if the server streams one.
     pub rerun_url: Option<String>,
+    /// The stream goes into a viewer that held the port, instead of being served.
+    pub rerun_into_viewer: bool,
+    /// The page of the Rerun web viewer the server hosts, opened on the stream.
+    pub viewer_url: Option<String>,
 }
 
 /// An API error: status, message, and the offending field if there is one.
@@ -531,9 +535,14 @@ async fn stream(
     .keep_alive(KeepAlive::default())
 }
 
-#[utoipa::path(get, path = "/api/info", responses((status = 200, description = "how to reach the server's other outputs: `rerun_url`, the live Rerun stream (null if off); `token_required`, whether mutating requests and the stream need a bearer token", body = Object)))]
+#[utoipa::path(get, path = "/api/info", responses((status = 200, description = "how to reach the server's other outputs: `rerun_url`, the live Rerun stream's gRPC address (null if off); `rerun_into_viewer`, true if Felis streams into a viewer that already listened there instead of serving the stream; `viewer_url`, the Rerun web viewer the server hosts, opened on the stream (null if none); `token_required`, whether mutating requests and the stream need a bearer token", body = Object)))]
 async fn info(State(st): State<AppState>) -> Json<Value> {
-    Json(json!({"rerun_url": st.rerun_url, "token_required": st.token.is_some()}))
+    Json(json!({
+        "rerun_url": st.rerun_url,
+        "rerun_into_viewer": st.rerun_into_viewer,
+        "viewer_url": st.viewer_url,
+        "token_required": st.token.is_some(),
+    }))
 }
 
 #[utoipa::path(get, path = "/healthz", responses((status = 200, body = Object)))]

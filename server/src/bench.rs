@@ -24,18 +24,23 @@ fn start_loop(
     rate: live::Rate,
     logging: Option<(&str, &std::path::Path)>,
 ) -> Result<(live::Live, std::thread::JoinHandle<()>)> {
+    let rerun = match logging {
+        Some(_) => rerun_log::live(&rerun_log::LiveArgs {
+            port: free_port()?,
+            memory_mb: rerun_log::DEFAULT_RERUN_MEMORY_MB,
+            viewer_port: 0,
+        })?
+        .map(|l| l.rec),
+        None => None,
+    };
     live::spawn(live::Options {
         params: params.clone(),
         psi,
         rate,
         auto_start_s: Some(AUTO_START_S),
-        rerun_port: if logging.is_some() {
-            Some(free_port()?)
-        } else {
-            None
-        },
+        rerun,
         record: logging.map(|(tag, dir)| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
-        trace_hz: rerun_log::DEFAULT_TRACE_HZ,
+        tracing: rerun_log::Tracing::default(),
         min_free_bytes: live::DEFAULT_MIN_FREE_BYTES,
     })
 }
@@ -54,6 +59,8 @@ fn serve_in_process(
         token: None,
         // Nobody opens the bench's dashboard.
         rerun_url: None,
+        rerun_into_viewer: false,
+        viewer_url: None,
     });
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
     let addr = listener.local_addr()?;

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
-use crate::rerun_log::{self, Logger};
+use crate::rerun_log::{self, About, Logger, Tracing};
 
 /// Simulated seconds per wall second.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -208,11 +208,11 @@ pub struct Options {
     pub rate: Rate,
     /// Evoke the first step (left leg) after this much simulated standing.
     pub auto_start_s: Option<f64>,
-    /// Serve the live Rerun stream on 127.0.0.1 at this port.
-    pub rerun_port: Option<u16>,
+    /// The live Rerun stream (`rerun_log::live`), if any.
+    pub rerun: Option<rerun::RecordingStream>,
     /// Record from the start to this file (name, path).
     pub record: Option<(String, std::path::PathBuf)>,
-    pub trace_hz: f64,
+    pub tracing: Tracing,
     /// A recording does not start with less free space than this in its folder.
     pub min_free_bytes: u64,
 }
@@ -311,28 +311,20 @@ impl Loop {
     /// The loop's state from its options: the simulation and its loggers.
     fn build(opts: &Options) -> anyhow::Result<Self> {
         let sim = new_sim(&opts.params, opts.psi).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let live_log = match opts.rerun_port {
+        let live_log = match &opts.rerun {
             None => None,
-            Some(port) => {
-                // Loopback only, whatever the HTTP bind: the gRPC stream has no access control.
-                let rec = rerun::RecordingStreamBuilder::new("felis").serve_grpc_opts(
-                    "127.0.0.1",
-                    port,
-                    rerun::ServerOptions::default(),
-                )?;
-                Some(Logger::new(rec, &sim, opts.trace_hz)?)
-            }
+            Some(rec) => Some(Logger::new(rec.clone(), &sim, opts.tracing, &live_about())?),
         };
         let file_log = match &opts.record {
             None => None,
             Some((name, path)) => Some(
-                open_recording(name, path, &sim, opts.trace_hz, opts.min_free_bytes)
+                open_recording(name, path, &sim, opts.tracing, opts.min_free_bytes)
                     .map_err(|e| anyhow::anyhow!("{e}"))?,
             ),
         };
         Ok(Loop {
             sim,
-            trace_hz: opts.trace_hz,
+            tracing: opts.tracing,
             live_log,
             file_log,
             params: opts.params.clone(),
@@ -376,6 +368,22 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
     ))
 }
 
+/// The live stream's name in the viewer.
+fn live_about() -> About {
+    About {
+        name: "felis serve (live)".into(),
+        experiment: None,
+    }
+}
+
+/// A recording made through the API or `--record`.
+fn recording_about(name: &str) -> About {
+    About {
+        name: format!("felis serve: {name}"),
+        experiment: None,
+    }
+}
+
 /// An open recording: its name and its logger.
 type Recording = (String, Logger);
 
@@ -383,7 +391,7 @@ fn open_recording(
     name: &str,
     path: &std::path::Path,
     sim: &Simulation,
-    trace_hz: f64,
+    tracing: Tracing,
     min_free_bytes: u64,
 ) -> Result<Recording, CommandError> {
     let fail = |e: &dyn std::fmt::Display| {
@@ -408,7 +416,7 @@ fn open_recording(
     // Probe writability first: rerun's file sink reports I/O errors only on its own thread.
     std::fs::File::create(path).map_err(|e| fail(&e))?;
     let rec = rerun_log::file_stream(path, &format!("felis-live-{name}")).map_err(|e| fail(&e))?;
-    let logger = Logger::new(rec, sim, trace_hz).map_err(|e| fail(&e))?;
+    let logger = Logger::new(rec, sim, tracing, &recording_about(name)).map_err(|e| fail(&e))?;
     Ok((name.to_string(), logger))
 }
 
@@ -435,7 +443,7 @@ fn new_sim(params: &ParamSet, psi: f64) -> Result<Simulation, felis_sim::ParamEr
 
 struct Loop {
     sim: Simulation,
-    trace_hz: f64,
+    tracing: Tracing,
     live_log: Option<Logger>,
     file_log: Option<Recording>,
     params: ParamSet,
@@ -475,6 +483,12 @@ impl Loop {
                     message: e.to_string(),
                 })?;
                 self.params = params;
+                if let Some(l) = &mut self.live_log {
+                    l.restart(&self.sim, &live_about());
+                }
+                if let Some((name, l)) = &mut self.file_log {
+                    l.restart(&self.sim, &recording_about(name));
+                }
                 self.evoked = false;
                 self.perturbation = None;
                 self.reanchor();
@@ -493,7 +507,7 @@ impl Loop {
                     &name,
                     &path,
                     &self.sim,
-                    self.trace_hz,
+                    self.tracing,
                     self.min_free_bytes,
                 )?);
             }
@@ -677,9 +691,9 @@ mod tests {
             psi: 0.25,
             rate: Rate::Max,
             auto_start_s: Some(experiment::DEFAULT_FIRST_STEP_AT),
-            rerun_port: None,
+            rerun: None,
             record: None,
-            trace_hz: rerun_log::DEFAULT_TRACE_HZ,
+            tracing: Tracing::default(),
             min_free_bytes: 0,
         }
     }

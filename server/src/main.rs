@@ -158,9 +158,8 @@ struct RecordArgs {
     /// Output file.
     #[arg(long, default_value = "recordings/walk.rrd")]
     out: std::path::PathBuf,
-    /// Rate of the neuron and muscle traces (Hz of simulated time).
-    #[arg(long, default_value_t = rerun_log::DEFAULT_TRACE_HZ)]
-    trace_hz: f64,
+    #[command(flatten)]
+    tracing: rerun_log::Tracing,
 }
 
 #[derive(Args)]
@@ -182,16 +181,13 @@ struct ServeArgs {
     /// Record from the start to this `.rrd` file (in the recordings folder).
     #[arg(long)]
     record: Option<String>,
-    /// Port of the live Rerun gRPC stream on 127.0.0.1 (`rerun --connect
-    /// rerun+http://127.0.0.1:PORT/proxy`); 0 = none.
-    #[arg(long, default_value_t = 9876)]
-    rerun_port: u16,
+    #[command(flatten)]
+    rerun: rerun_log::LiveArgs,
     /// Folder of the recordings made through the API.
     #[arg(long, default_value = "recordings")]
     recordings_dir: std::path::PathBuf,
-    /// Rate of the neuron and muscle traces (Hz of simulated time).
-    #[arg(long, default_value_t = rerun_log::DEFAULT_TRACE_HZ)]
-    trace_hz: f64,
+    #[command(flatten)]
+    tracing: rerun_log::Tracing,
     /// Bearer token for mutating requests and the stream (at least 16 characters).
     /// Required to bind to an address other than loopback.
     #[arg(long, env = "FELIS_TOKEN", hide_env_values = true)]
@@ -421,7 +417,16 @@ fn record(a: RecordArgs) -> Result<()> {
     let rec = rerun_log::file_stream(&a.out, &id)
         .with_context(|| format!("opening {}", a.out.display()))?;
     let probe = felis_sim::Simulation::new(params.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut logger = rerun_log::Logger::new(rec, &probe, a.trace_hz)?;
+    // Named by its inputs, not by its file: the same inputs give the same recording.
+    let what = a.run.experiment.clone().unwrap_or_else(|| {
+        let psi: Vec<String> = p.psi_schedule.iter().map(|(_, v)| v.to_string()).collect();
+        format!("Psi {}", psi.join(" -> "))
+    });
+    let about = rerun_log::About {
+        name: format!("felis record: {what}, {} s, {}", p.duration_s, params.name),
+        experiment: Some(json!({"experiment": a.run.experiment, "dt_s": dt, "protocol": p})),
+    };
+    let mut logger = rerun_log::Logger::new(rec, &probe, a.tracing, &about)?;
     drop(probe);
     let t = timed_run(params, dt, &p, |sim, events| logger.log(sim, events))?;
     logger.flush();
@@ -621,11 +626,6 @@ fn parse_range(s: &str) -> Result<Vec<f64>> {
 /// stance synergy has pushed both legs back by then.)
 pub(crate) const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
 
-/// Where a Rerun viewer connects to the live stream.
-fn rerun_url(port: u16) -> String {
-    format!("rerun+http://127.0.0.1:{port}/proxy")
-}
-
 fn serve(a: ServeArgs) -> Result<()> {
     check_access(&a.bind, a.token.as_deref())?;
     let params = load_params(&a.params)?;
@@ -648,19 +648,17 @@ fn serve(a: ServeArgs) -> Result<()> {
             ))
         }
     };
+    let rerun_stream = rerun_log::live(&a.rerun)?;
     let (live, sim_thread) = live::spawn(live::Options {
         params: params.clone(),
         psi: a.psi,
         rate,
         auto_start_s: (!a.no_auto_start).then_some(AUTO_START_S),
-        rerun_port: (a.rerun_port != 0).then_some(a.rerun_port),
+        rerun: rerun_stream.as_ref().map(|l| l.rec.clone()),
         record,
-        trace_hz: a.trace_hz,
+        tracing: a.tracing,
         min_free_bytes: a.min_free_mb << 20,
     })?;
-    if a.rerun_port != 0 {
-        eprintln!("felis: rerun stream on {}", rerun_url(a.rerun_port));
-    }
     let stop = live.stop.clone();
     // On a signal, stop the loop first: that ends the event streams (their snapshot
     // channel closes), which graceful shutdown would otherwise wait for forever.
@@ -670,7 +668,9 @@ fn serve(a: ServeArgs) -> Result<()> {
         params: std::sync::Arc::new(std::sync::RwLock::new(params)),
         recordings_dir: a.recordings_dir.clone(),
         token: a.token.as_deref().map(std::sync::Arc::from),
-        rerun_url: (a.rerun_port != 0).then(|| rerun_url(a.rerun_port)),
+        rerun_url: rerun_stream.as_ref().map(|l| l.url.clone()),
+        rerun_into_viewer: rerun_stream.as_ref().is_some_and(|l| l.into_viewer),
+        viewer_url: rerun_stream.as_ref().and_then(|l| l.viewer_url.clone()),
     });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -1,27 +1,170 @@
 //! Rerun logging: one logger, whatever the sink (live gRPC or an `.rrd` file). It reads the
-//! simulation's public observation only, on the timeline `sim_time`, decimated: the stick
-//! figure at ~60 Hz, neuron and muscle traces at a configurable rate (default 200 Hz).
+//! simulation's public observation only, on two timelines (`sim_time`, and the `step`
+//! sequence), decimated: the stick figure at ~60 Hz, the traces at a configurable rate
+//! (default 200 Hz). Series names and colours are logged once, as static data.
 
-use felis_sim::{Event, Push, Simulation, MUSCLES, SYNERGIES};
+use felis_sim::body::LEGS;
+use felis_sim::sim::LegObs;
+use felis_sim::{Event, Phase, Push, Simulation, JOINTS, MUSCLES, SYNERGIES};
 use rerun::blueprint::{
-    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextLogView, TimeSeriesView,
-    Vertical,
+    components::PanelState, Blueprint, BlueprintActivation, BlueprintPanel, Horizontal,
+    SelectionPanel, Spatial2DView, Tabs, TextLogView, TimePanel, TimeSeriesView, Vertical,
 };
 use rerun::{Color, RecordingStream};
 
 pub const TIMELINE: &str = "sim_time";
+/// The simulation's step counter, as a sequence timeline.
+pub const STEP_TIMELINE: &str = "step";
 /// Stick-figure rate (Hz of simulated time).
 pub const FIGURE_HZ: f64 = 60.0;
 pub const DEFAULT_TRACE_HZ: f64 = 200.0;
 
-/// Left leg blue, right leg red, trunk dark grey (RGB).
+/// Left leg blue, right leg red, trunk dark gold: legible on the viewer's light and dark
+/// themes alike.
+/// (tests/viewer.rs finds the stick figure in a screenshot by these colours.)
 const LEG_RGB: [[u8; 3]; 2] = [[0x1f, 0x77, 0xb4], [0xd6, 0x27, 0x28]];
-const TRUNK_RGB: [u8; 3] = [0x44, 0x44, 0x44];
+const TRUNK_RGB: [u8; 3] = [0xb8, 0x86, 0x0b];
+const GROUND_RGB: [u8; 3] = [0x88, 0x88, 0x88];
+const COM_RGB: [u8; 3] = [0x94, 0x67, 0xbd];
+const PUSH_RGB: [u8; 3] = [0xff, 0x7f, 0x0e];
+/// Series colours, by position within a plot (the same muscle has the same colour in
+/// every muscle plot); none of them is a leg's or the trunk's colour.
+const SERIES_RGB: [[u8; 3]; 14] = [
+    [0xff, 0x7f, 0x0e],
+    [0x2c, 0xa0, 0x2c],
+    [0x94, 0x67, 0xbd],
+    [0x8c, 0x56, 0x4b],
+    [0xe3, 0x77, 0xc2],
+    [0x17, 0xbe, 0xcf],
+    [0xbc, 0xbd, 0x22],
+    [0xae, 0xc7, 0xe8],
+    [0xff, 0xbb, 0x78],
+    [0x98, 0xdf, 0x8a],
+    [0xc5, 0xb0, 0xd5],
+    [0xc4, 0x9c, 0x94],
+    [0xf7, 0xb6, 0xd2],
+    [0x9e, 0xda, 0xe5],
+];
 
 fn rgb(c: [u8; 3]) -> Color {
     Color::from_rgb(c[0], c[1], c[2])
 }
-const LEGS: [&str; 2] = ["left", "right"];
+
+/// What the traces hold and how often: `--trace-hz` and `--trace` of `felis record` and
+/// `felis serve`.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct Tracing {
+    /// Rate of the neuron, muscle and joint traces (Hz of simulated time).
+    #[arg(long = "trace-hz", default_value_t = DEFAULT_TRACE_HZ)]
+    pub hz: f64,
+    /// Which neurons to trace: `npg` (each leg's 14 NPG neurons) or `all` (every neuron
+    /// of both controllers: NPG, MOSS and PFCM).
+    #[arg(long = "trace", value_enum, default_value_t)]
+    pub neurons: Trace,
+}
+
+impl Default for Tracing {
+    fn default() -> Self {
+        Self {
+            hz: DEFAULT_TRACE_HZ,
+            neurons: Trace::Npg,
+        }
+    }
+}
+
+/// Which neurons are traced: the NPG's (light, the default) or every neuron of both
+/// controllers (NPG, MOSS, PFCM).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Trace {
+    #[default]
+    Npg,
+    All,
+}
+
+/// A per-leg time series: entity path under the leg, series names, the values, and where
+/// its colours start in the palette (entities sharing a plot start at different places).
+struct Channel {
+    path: &'static str,
+    names: fn() -> Vec<String>,
+    values: fn(&LegObs) -> Vec<f64>,
+    colour_from: usize,
+}
+
+fn named(names: &[&str], unit: &str) -> Vec<String> {
+    names.iter().map(|n| format!("{n}{unit}")).collect()
+}
+
+const CHANNELS: [Channel; 11] = [
+    Channel {
+        path: "synergies",
+        names: || named(&SYNERGIES, ""),
+        values: |l| l.synergies.map(|on| if on { 1.0 } else { 0.0 }).to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        path: "phase",
+        names: || vec!["swing (NPG in F)".into()],
+        values: |l| vec![if l.phase == Phase::F { 1.0 } else { 0.0 }],
+        colour_from: SYNERGIES.len(),
+    },
+    Channel {
+        path: "muscles/activation",
+        names: || named(&MUSCLES, ""),
+        values: |l| l.muscles.map(|m| m.a).to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        path: "muscles/force",
+        names: || named(&MUSCLES, " (N)"),
+        values: |l| l.muscles.map(|m| m.f).to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        path: "muscles/length",
+        names: || named(&MUSCLES, " (L/L0)"),
+        values: |l| l.muscles.map(|m| m.x).to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        path: "muscles/velocity",
+        names: || named(&MUSCLES, " (L0/s)"),
+        values: |l| l.muscles.map(|m| m.v).to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        path: "joints/angle",
+        names: || named(&JOINTS, " (deg)"),
+        values: |l| l.joints.map(f64::to_degrees).to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        path: "joints/velocity",
+        names: || named(&JOINTS, " (deg/s)"),
+        values: |l| l.joint_velocities.map(f64::to_degrees).to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        // The joint stops' torque: zero while a joint is inside its limits.
+        path: "joints/limit_torque",
+        names: || named(&JOINTS, " (N m)"),
+        values: |l| l.limit_torque.to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        // The ground is flat: x is tangential (positive forward), y normal.
+        path: "ground_force",
+        names: || vec!["tangential (N)".into(), "normal (N)".into()],
+        values: |l| l.ground_force.to_vec(),
+        colour_from: 0,
+    },
+    Channel {
+        path: "toe_height",
+        names: || vec!["toe height (m)".into()],
+        values: |l| vec![l.points[3][1]],
+        colour_from: 0,
+    },
+];
+
 /// Per-step gait figures, one point per completed step.
 const GAIT_SERIES: [&str; 6] = [
     "stance (s)",
@@ -32,14 +175,22 @@ const GAIT_SERIES: [&str; 6] = [
     "PEP (m)",
 ];
 
+/// What a recording says about itself: its name and properties, shown by the viewer.
+pub struct About {
+    pub name: String,
+    /// The protocol that produced it (an experiment file's JSON), if any.
+    pub experiment: Option<serde_json::Value>,
+}
+
 pub struct Logger {
     rec: RecordingStream,
     figure_dt: f64,
     trace_dt: f64,
     next_figure: f64,
     next_trace: f64,
-    /// Indices of each leg's 14 NPG neurons in the observation's neuron vector.
-    npg: [Vec<usize>; 2],
+    /// The traced neurons: entity path (`left/npg`, ...) and indices into the
+    /// observation's neuron vector.
+    neurons: Vec<(String, Vec<usize>)>,
     /// When to clear the perturbation arrow (simulated s).
     clear_arrow_at: Option<f64>,
 }
@@ -49,67 +200,142 @@ const ARROW_M_PER_NS: f64 = 0.1;
 const ARROW_M_PER_N: f64 = 0.004;
 /// How long an impulse's arrow stays (simulated s).
 const IMPULSE_ARROW_S: f64 = 0.2;
+/// The ground is drawn this far either side of the hip, with a tick every `TICK_M`, so
+/// the view frames the cat and shows it walk.
+const GROUND_HALF_M: f64 = 0.6;
+const TICK_M: f64 = 0.1;
+/// The figure's entities live under this path, in world coordinates (y up); its
+/// transform flips y into the view's image coordinates (y down).
+const WORLD: &str = "figure/world";
 
-fn styled(rec: &RecordingStream, path: &str, names: &[String]) -> rerun::RecordingStreamResult<()> {
+/// Name and colour an entity's series once (static): colours from the palette, starting at
+/// `first` (entities that share a plot start at different places).
+fn styled(
+    rec: &RecordingStream,
+    path: &str,
+    names: &[String],
+    first: usize,
+) -> rerun::RecordingStreamResult<()> {
     rec.log_static(
         path,
-        &rerun::SeriesLines::new().with_names(names.iter().map(String::as_str)),
+        &rerun::SeriesLines::new()
+            .with_names(names.iter().map(String::as_str))
+            .with_colors(
+                (first..first + names.len()).map(|i| rgb(SERIES_RGB[i % SERIES_RGB.len()])),
+            ),
     )
 }
 
+/// The neuron groups to trace: per leg and module (`npg`, `moss`, `pfcm`), the indices of
+/// its neurons and their names within the module.
+fn neuron_groups(names: &[String], trace: Trace) -> Vec<(String, Vec<usize>, Vec<String>)> {
+    let mut groups: Vec<(String, Vec<usize>, Vec<String>)> = Vec::new();
+    for (i, n) in names.iter().enumerate() {
+        let mut parts = n.splitn(3, '/');
+        let (Some(leg), Some(module), Some(rest)) = (parts.next(), parts.next(), parts.next())
+        else {
+            continue;
+        };
+        if trace == Trace::Npg && module != "npg" {
+            continue;
+        }
+        let path = format!("{leg}/{module}");
+        match groups.iter_mut().find(|g| g.0 == path) {
+            Some(g) => {
+                g.1.push(i);
+                g.2.push(rest.to_string());
+            }
+            None => groups.push((path, vec![i], vec![rest.to_string()])),
+        }
+    }
+    groups
+}
+
+/// Felis's version and the git revision it was built from (build.rs).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+pub const GIT_REVISION: &str = env!("FELIS_GIT_REVISION");
+
+fn text_values(fields: &[(&'static str, String)]) -> rerun::AnyValues {
+    fields
+        .iter()
+        .fold(rerun::AnyValues::default(), |v, (k, s)| {
+            v.with_component::<rerun::components::Text>(*k, [s.as_str()])
+        })
+}
+
+/// Recording name and properties: who made it, from which inputs.
+fn describe_recording(
+    rec: &RecordingStream,
+    sim: &Simulation,
+    about: &About,
+) -> rerun::RecordingStreamResult<()> {
+    let p = sim.params();
+    rec.send_recording_name(about.name.as_str())?;
+    rec.send_property(
+        "felis",
+        &text_values(&[
+            ("version", VERSION.to_string()),
+            ("git_revision", GIT_REVISION.to_string()),
+        ]),
+    )?;
+    rec.send_property(
+        "params",
+        &text_values(&[
+            ("name", p.name.clone()),
+            ("hash", p.hash()),
+            (
+                "json",
+                serde_json::to_string(p).expect("a parameter set serialises"),
+            ),
+        ]),
+    )?;
+    if let Some(e) = &about.experiment {
+        rec.send_property("experiment", &text_values(&[("json", e.to_string())]))?;
+    }
+    Ok(())
+}
+
 impl Logger {
-    /// Log the static parts (ground, series names, blueprint) and return the logger.
+    /// Log the static parts (properties, series names and colours, figure frame,
+    /// blueprint) and return the logger.
     pub fn new(
         rec: RecordingStream,
         sim: &Simulation,
-        trace_hz: f64,
+        tracing: Tracing,
+        about: &About,
     ) -> rerun::RecordingStreamResult<Self> {
-        let names = sim.neuron_names();
-        let npg = [0, 1].map(|l| {
-            let prefix = format!("{}/npg/", LEGS[l]);
-            (0..names.len())
-                .filter(|&i| names[i].starts_with(&prefix))
-                .collect::<Vec<_>>()
-        });
-        rec.log_static(
-            "figure/ground",
-            &rerun::LineStrips2D::new([[[-1.0e3f32, 0.0], [1.0e3, 0.0]]])
-                .with_colors([Color::from_rgb(0x88, 0x88, 0x88)]),
-        )?;
-        for (l, leg) in LEGS.iter().enumerate() {
-            let npg_names: Vec<String> = npg[l]
-                .iter()
-                .map(|&i| {
-                    names[i]
-                        .trim_start_matches(&format!("{leg}/npg/"))
-                        .to_string()
-                })
-                .collect();
-            styled(&rec, &format!("{leg}/npg"), &npg_names)?;
-            let syn: Vec<String> = SYNERGIES.iter().map(|s| s.to_string()).collect();
-            styled(&rec, &format!("{leg}/synergies"), &syn)?;
-            let m: Vec<String> = MUSCLES.iter().map(|s| s.to_string()).collect();
-            for what in ["activation", "force", "length"] {
-                styled(&rec, &format!("{leg}/muscles/{what}"), &m)?;
-            }
+        describe_recording(&rec, sim, about)?;
+        rec.log_static(WORLD, &rerun::Transform3D::from_scale([1.0f32, -1.0, 1.0]))?;
+        let groups = neuron_groups(sim.neuron_names(), tracing.neurons);
+        for (path, _, names) in &groups {
+            styled(&rec, path, names, 0)?;
         }
-        let gait: Vec<String> = GAIT_SERIES.iter().map(|s| s.to_string()).collect();
         for leg in LEGS {
+            for c in &CHANNELS {
+                styled(
+                    &rec,
+                    &format!("{leg}/{}", c.path),
+                    &(c.names)(),
+                    c.colour_from,
+                )?;
+            }
             rec.log_static(
                 format!("{leg}/gait"),
-                &rerun::SeriesPoints::new().with_names(gait.iter().map(String::as_str)),
+                &rerun::SeriesPoints::new()
+                    .with_names(GAIT_SERIES)
+                    .with_colors((0..GAIT_SERIES.len()).map(|i| rgb(SERIES_RGB[i]))),
             )?;
         }
-        for leg in LEGS {
-            // The joint stops' torque: zero while a joint is inside its limits.
-            styled(
-                &rec,
-                &format!("{leg}/joints/limit_torque"),
-                &["hip (N m)", "knee (N m)", "ankle (N m)"].map(String::from),
-            )?;
-        }
-        styled(&rec, "drive/psi", &["Psi".to_string()])?;
-        styled(&rec, "drive/speed", &["support speed (m/s)".to_string()])?;
+        styled(&rec, "drive/psi", &["Psi".to_string()], 0)?;
+        styled(&rec, "drive/speed", &["support speed (m/s)".to_string()], 1)?;
+        // The centre of mass relative to the hip horizontally (its absolute x grows with
+        // the distance walked; the figure shows it), and its height.
+        styled(
+            &rec,
+            "body/com",
+            &["ahead of the hip (m)".to_string(), "height (m)".to_string()],
+            2,
+        )?;
         blueprint().send(
             &rec,
             BlueprintActivation {
@@ -120,12 +346,27 @@ impl Logger {
         Ok(Self {
             rec,
             figure_dt: 1.0 / FIGURE_HZ,
-            trace_dt: 1.0 / trace_hz.clamp(1.0, 2000.0),
+            trace_dt: 1.0 / tracing.hz.clamp(1.0, 2000.0),
             next_figure: 0.0,
             next_trace: 0.0,
-            npg,
+            neurons: groups.into_iter().map(|(p, i, _)| (p, i)).collect(),
             clear_arrow_at: None,
         })
+    }
+
+    /// A new simulation on the same stream (a reset): its parameter set in the properties,
+    /// and the figure and traces due from its start.
+    pub fn restart(&mut self, sim: &Simulation, about: &About) {
+        let _ = describe_recording(&self.rec, sim, about);
+        self.next_figure = 0.0;
+        self.next_trace = 0.0;
+        self.clear_arrow_at = None;
+    }
+
+    /// Both timelines at simulated time `t` and step `step`.
+    fn at(&self, t: f64, step: u64) {
+        self.rec.set_duration_secs(TIMELINE, t);
+        self.rec.set_time_sequence(STEP_TIMELINE, step as i64);
     }
 
     /// Show a perturbation as an arrow at the body's push point: an impulse (N s) for a
@@ -138,13 +379,13 @@ impl Logger {
             Push::Impulse { impulse } => (impulse, ARROW_M_PER_NS, IMPULSE_ARROW_S),
             Push::Force { force, duration_s } => (force, ARROW_M_PER_N, duration_s),
         };
-        self.rec.set_duration_secs(TIMELINE, t);
+        self.at(t, sim.step_count());
         let _ = self.rec.log(
-            "figure/perturbation",
+            format!("{WORLD}/perturbation"),
             &rerun::Arrows2D::from_vectors([[(v[0] * scale) as f32, (v[1] * scale) as f32]])
                 .with_origins([[at[0] as f32, at[1] as f32]])
                 .with_labels([body.to_string()])
-                .with_colors([rgb([0xff, 0x7f, 0x0e])]),
+                .with_colors([rgb(PUSH_RGB)]),
         );
         self.clear_arrow_at = Some(t + shown_s);
     }
@@ -152,28 +393,31 @@ impl Logger {
     /// Log after a step: the step's events, and the figure and traces when due.
     pub fn log(&mut self, sim: &Simulation, events: &[Event]) {
         let t = sim.time();
+        let step = sim.step_count();
         if self.clear_arrow_at.is_some_and(|c| t >= c) {
             self.clear_arrow_at = None;
-            self.rec.set_duration_secs(TIMELINE, t);
-            let _ = self.rec.log("figure/perturbation", &rerun::Clear::flat());
+            self.at(t, step);
+            let _ = self
+                .rec
+                .log(format!("{WORLD}/perturbation"), &rerun::Clear::flat());
         }
         // Logging never stops the simulation: a failed log is dropped.
         for e in events {
             let (te, text) = describe(e);
-            self.rec.set_duration_secs(TIMELINE, te);
+            self.at(te, step);
             let _ = self.rec.log("events", &rerun::TextLog::new(text));
             if let Event::Push { t, body, push } = *e {
                 self.log_perturbation(sim, t, body, push);
             }
             // A touch-down completes a step: log its figures.
             if let Event::TouchDown { leg, .. } = e {
-                if let Some(step) = sim
+                if let Some(s) = sim
                     .gait()
                     .steps(leg.index())
                     .last()
                     .filter(|s| s.t_start + s.figures.period_s >= te - 1e-9)
                 {
-                    let f = &step.figures;
+                    let f = &s.figures;
                     let _ = self.rec.log(
                         format!("{}/gait", leg.name()),
                         &rerun::Scalars::new([
@@ -189,74 +433,102 @@ impl Logger {
             return;
         }
         let o = sim.observe();
-        self.rec.set_duration_secs(TIMELINE, t);
+        self.at(t, step);
         if figure {
             self.next_figure += self.figure_dt
                 * ((t - self.next_figure) / self.figure_dt).floor().max(0.0)
                 + self.figure_dt;
-            let p = |v: [f64; 2]| [v[0] as f32, v[1] as f32];
-            let _ = self.rec.log(
-                "figure/trunk",
-                &rerun::LineStrips2D::new([[p([o.support.x, o.support.y]), p(o.hip)]])
-                    .with_colors([rgb(TRUNK_RGB)])
-                    .with_radii([0.006f32]),
-            );
-            let toes: Vec<[f32; 2]> = o
-                .legs
-                .iter()
-                .filter(|l| l.contact)
-                .map(|l| p(l.points[3]))
-                .collect();
-            let _ = self.rec.log(
-                "figure/contacts",
-                &rerun::Points2D::new(toes).with_radii([0.006f32]),
-            );
-            for (l, leg) in LEGS.iter().enumerate() {
-                let pts: Vec<[f32; 2]> = o.legs[l].points.iter().map(|&q| p(q)).collect();
-                let _ = self.rec.log(
-                    format!("figure/{leg}"),
-                    &rerun::LineStrips2D::new([pts])
-                        .with_colors([rgb(LEG_RGB[l])])
-                        .with_radii([0.004f32]),
-                );
-            }
+            self.log_figure(&o);
         }
         if trace {
             self.next_trace += self.trace_dt
                 * ((t - self.next_trace) / self.trace_dt).floor().max(0.0)
                 + self.trace_dt;
+            for (path, idx) in &self.neurons {
+                let v: Vec<f64> = idx.iter().map(|&i| o.neurons[i]).collect();
+                let _ = self.rec.log(path.as_str(), &rerun::Scalars::new(v));
+            }
             for (l, leg) in LEGS.iter().enumerate() {
-                let lo = &o.legs[l];
-                let npg: Vec<f64> = self.npg[l].iter().map(|&i| o.neurons[i]).collect();
-                let _ = self
-                    .rec
-                    .log(format!("{leg}/npg"), &rerun::Scalars::new(npg));
-                let syn = lo.synergies.map(|on| if on { 1.0 } else { 0.0 });
-                let _ = self
-                    .rec
-                    .log(format!("{leg}/synergies"), &rerun::Scalars::new(syn));
-                let _ = self.rec.log(
-                    format!("{leg}/muscles/activation"),
-                    &rerun::Scalars::new(lo.muscles.map(|m| m.a)),
-                );
-                let _ = self.rec.log(
-                    format!("{leg}/muscles/force"),
-                    &rerun::Scalars::new(lo.muscles.map(|m| m.f)),
-                );
-                let _ = self.rec.log(
-                    format!("{leg}/muscles/length"),
-                    &rerun::Scalars::new(lo.muscles.map(|m| m.x)),
-                );
-                let _ = self.rec.log(
-                    format!("{leg}/joints/limit_torque"),
-                    &rerun::Scalars::new(lo.limit_torque),
-                );
+                for c in &CHANNELS {
+                    let _ = self.rec.log(
+                        format!("{leg}/{}", c.path),
+                        &rerun::Scalars::new((c.values)(&o.legs[l])),
+                    );
+                }
             }
             let _ = self.rec.log("drive/psi", &rerun::Scalars::new([o.psi]));
             let _ = self
                 .rec
                 .log("drive/speed", &rerun::Scalars::new([o.support_speed]));
+            let _ = self.rec.log(
+                "body/com",
+                &rerun::Scalars::new([o.com[0] - o.hip[0], o.com[1]]),
+            );
         }
+    }
+
+    /// The stick figure in world coordinates: ground (with ticks, around the hip), trunk
+    /// from the wheeled support to the hip, both legs, toes in contact, centre of mass.
+    fn log_figure(&self, o: &felis_sim::Observation) {
+        let p = |v: [f64; 2]| [v[0] as f32, v[1] as f32];
+        let (x0, x1) = (o.hip[0] - GROUND_HALF_M, o.hip[0] + GROUND_HALF_M);
+        let mut ground = vec![vec![p([x0, 0.0]), p([x1, 0.0])]];
+        let mut k = (x0 / TICK_M).ceil();
+        while k * TICK_M <= x1 {
+            ground.push(vec![p([k * TICK_M, 0.0]), p([k * TICK_M, -0.01])]);
+            k += 1.0;
+        }
+        let support = p([o.support.x, o.support.y]);
+        let logs: [(&str, &dyn rerun::AsComponents); 4] = [
+            (
+                "ground",
+                &rerun::LineStrips2D::new(ground)
+                    .with_colors([rgb(GROUND_RGB)])
+                    .with_radii([0.0015f32]),
+            ),
+            (
+                "trunk",
+                &rerun::LineStrips2D::new([[support, p(o.hip)]])
+                    .with_colors([rgb(TRUNK_RGB)])
+                    .with_radii([0.006f32]),
+            ),
+            (
+                "support",
+                &rerun::Points2D::new([support])
+                    .with_colors([rgb(GROUND_RGB)])
+                    .with_radii([0.012f32]),
+            ),
+            (
+                "com",
+                &rerun::Points2D::new([p(o.com)])
+                    .with_colors([rgb(COM_RGB)])
+                    .with_radii([0.005f32]),
+            ),
+        ];
+        for (name, what) in logs {
+            let _ = self.rec.log(format!("{WORLD}/{name}"), what);
+        }
+        let (mut toes, mut toe_colours) = (Vec::new(), Vec::new());
+        for (l, leg) in LEGS.iter().enumerate() {
+            let lo = &o.legs[l];
+            let pts: Vec<[f32; 2]> = lo.points.iter().map(|&q| p(q)).collect();
+            let _ = self.rec.log(
+                format!("{WORLD}/{leg}"),
+                &rerun::LineStrips2D::new([pts])
+                    .with_colors([rgb(LEG_RGB[l])])
+                    .with_radii([0.004f32]),
+            );
+            if lo.contact {
+                toes.push(p(lo.points[3]));
+                toe_colours.push(rgb(LEG_RGB[l]));
+            }
+        }
+        let _ = self.rec.log(
+            format!("{WORLD}/contacts"),
+            &rerun::Points2D::new(toes)
+                .with_colors(toe_colours)
+                .with_radii([0.008f32]),
+        );
     }
 
     /// Flush everything logged so far (a file sink then holds it all).
@@ -281,22 +553,39 @@ fn describe(e: &Event) -> (f64, String) {
     }
 }
 
-/// Stick figure on top; per leg its NPG neurons, synergies and muscles; Psi and speed; events.
+/// A time-series view of these entities.
+fn plot(name: String, paths: &[String]) -> rerun::blueprint::ContainerLike {
+    TimeSeriesView::new(name)
+        .with_origin("/")
+        .with_contents(paths.iter().map(|p| format!("+ /{p}")))
+        .into()
+}
+
+/// The stick figure on top, large; per leg a set of tabs (NPG, synergies and phase,
+/// activations, forces, muscle lengths and velocities, joints, ground force); Psi, speed
+/// and events at the bottom. The side panels start collapsed to leave the views the room.
 pub fn blueprint() -> Blueprint {
     let leg = |l: &str| {
-        Vertical::new([
-            TimeSeriesView::new(format!("{l}: NPG neurons"))
-                .with_origin(format!("{l}/npg"))
-                .into(),
-            TimeSeriesView::new(format!("{l}: synergies"))
-                .with_origin(format!("{l}/synergies"))
-                .into(),
-            TimeSeriesView::new(format!("{l}: activations"))
-                .with_origin(format!("{l}/muscles/activation"))
-                .into(),
-            TimeSeriesView::new(format!("{l}: forces (N)"))
-                .with_origin(format!("{l}/muscles/force"))
-                .into(),
+        let tab = |name: &str, paths: &[&str]| {
+            let paths: Vec<String> = paths.iter().map(|p| format!("{l}/{p}")).collect();
+            plot(format!("{l}: {name}"), &paths)
+        };
+        Tabs::new([
+            tab("NPG neurons", &["npg"]),
+            tab("synergies and swing", &["synergies", "phase"]),
+            tab("activations", &["muscles/activation"]),
+            tab("muscle forces (N)", &["muscles/force"]),
+            tab("muscle lengths (L/L0)", &["muscles/length"]),
+            tab("muscle velocities (L0/s)", &["muscles/velocity"]),
+            tab("joints (deg)", &["joints/angle"]),
+            tab("joint velocities (deg/s)", &["joints/velocity"]),
+            tab("joint-stop torques (N m)", &["joints/limit_torque"]),
+            tab("ground force (N)", &["ground_force"]),
+            tab("toe height (m)", &["toe_height"]),
+            tab(
+                "steps: stance, swing, period (s), duty, AEP, PEP (m)",
+                &["gait"],
+            ),
         ])
         .with_name(l.to_string())
         .into()
@@ -308,14 +597,22 @@ pub fn blueprint() -> Blueprint {
                 .into(),
             Horizontal::new([leg("left"), leg("right")]).into(),
             Horizontal::new([
-                TimeSeriesView::new("Psi and speed")
-                    .with_origin("drive")
-                    .into(),
+                plot(
+                    "Psi, speed (m/s), centre of mass (m)".into(),
+                    &["drive/psi".into(), "drive/speed".into(), "body/com".into()],
+                ),
                 TextLogView::new("events").with_origin("events").into(),
             ])
             .into(),
         ])
-        .with_row_shares([0.3f32, 0.5, 0.2]),
+        .with_row_shares([0.42f32, 0.4, 0.18]),
+    )
+    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+    .with_time_panel(
+        TimePanel::new()
+            .with_state(PanelState::Collapsed)
+            .with_timeline(TIMELINE),
     )
 }
 
@@ -336,4 +633,127 @@ pub fn file_stream(
         .recording_id(id)
         .batcher_config(batching)
         .save(path)
+}
+
+/// The live stream of `felis serve`: `--rerun-port`, `--rerun-memory-mb`, `--viewer-port`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct LiveArgs {
+    /// Port of the live Rerun gRPC stream on 127.0.0.1 (`rerun --connect
+    /// rerun+http://127.0.0.1:PORT/proxy`); 0 = none. If a Rerun viewer already listens
+    /// there (`rerun` started first), Felis streams into that viewer instead.
+    #[arg(long = "rerun-port", default_value_t = DEFAULT_RERUN_PORT)]
+    pub port: u16,
+    /// History the stream keeps for viewers that connect late (MB): beyond it the oldest
+    /// data is dropped (static data, such as series names and the blueprint, never is).
+    #[arg(long = "rerun-memory-mb", default_value_t = DEFAULT_RERUN_MEMORY_MB)]
+    pub memory_mb: u64,
+    /// Port of the Rerun web viewer that Felis hosts on 127.0.0.1, opened on the live
+    /// stream (the dashboard links to it); 0 = none.
+    #[arg(long = "viewer-port", default_value_t = 9090)]
+    pub viewer_port: u16,
+}
+
+/// The live stream's default history (MB): about half an hour of the default traces.
+pub const DEFAULT_RERUN_MEMORY_MB: u64 = 256;
+
+/// How long the live stream gathers rows into one chunk (wall time).
+const LIVE_CHUNK: std::time::Duration = std::time::Duration::from_millis(50);
+
+/// Rerun's own default: the port its viewer listens on and its SDKs serve or connect to.
+pub const DEFAULT_RERUN_PORT: u16 = 9876;
+
+/// The live stream and where to see it.
+pub struct Live {
+    pub rec: RecordingStream,
+    /// The stream's gRPC address: where a Rerun viewer connects (`rerun --connect URL`),
+    /// or, with `into_viewer`, the viewer Felis streams into.
+    pub url: String,
+    /// A viewer held the port when Felis started: Felis sends to it instead of serving.
+    pub into_viewer: bool,
+    /// The page of the web viewer Felis hosts, opened on the stream (its HTTP server runs
+    /// as long as the process).
+    pub viewer_url: Option<String>,
+}
+
+fn port_free(port: u16) -> bool {
+    std::net::TcpListener::bind(("127.0.0.1", port)).is_ok()
+}
+
+/// The live stream: served on 127.0.0.1 (with the web viewer beside it), or, if a viewer
+/// already holds the port, sent into that viewer. Messages go to stderr.
+pub fn live(a: &LiveArgs) -> anyhow::Result<Option<Live>> {
+    if a.port == 0 {
+        return Ok(None);
+    }
+    let grpc = format!("rerun+http://127.0.0.1:{}/proxy", a.port);
+    // Chunks of 50 ms of wall time (Rerun's default is 8 ms): at rate 1 a chunk then holds
+    // ten trace rows, not one or two, and the stream and its history shrink accordingly.
+    let builder = rerun::RecordingStreamBuilder::new("felis").batcher_config(
+        rerun::log::ChunkBatcherConfig {
+            flush_tick: LIVE_CHUNK,
+            ..rerun::log::ChunkBatcherConfig::DEFAULT
+        },
+    );
+    if !port_free(a.port) {
+        // Most likely a viewer started first (`rerun` listens on 9876): stream into it.
+        eprintln!(
+            "felis: port {} is taken; streaming into the Rerun viewer there ({grpc})",
+            a.port
+        );
+        let rec = builder.connect_grpc_opts(grpc.clone())?;
+        return Ok(Some(Live {
+            rec,
+            url: grpc,
+            into_viewer: true,
+            viewer_url: None,
+        }));
+    }
+    // Loopback only, whatever the HTTP bind: the gRPC stream has no access control.
+    let rec = builder.serve_grpc_opts(
+        "127.0.0.1",
+        a.port,
+        rerun::ServerOptions {
+            memory_limit: rerun::MemoryLimit::from_bytes(a.memory_mb << 20),
+            ..Default::default()
+        },
+    )?;
+    eprintln!("felis: rerun stream on {grpc}");
+    let mut viewer_url = None;
+    if a.viewer_port != 0 {
+        let config = rerun::web_viewer::WebViewerConfig {
+            bind_ip: "127.0.0.1".into(),
+            web_port: a.viewer_port.into(),
+            connect_to: vec![grpc.clone()],
+            open_browser: false,
+            ..Default::default()
+        };
+        match config.host_web_viewer() {
+            Ok(server) => {
+                let page = format!("{}/?url={}", server.server_url(), url_encode(&grpc));
+                eprintln!("felis: rerun web viewer on {page}");
+                server.detach();
+                viewer_url = Some(page);
+            }
+            // The stream still works; only the hosted viewer is missing.
+            Err(e) => eprintln!("felis: no web viewer on port {}: {e}", a.viewer_port),
+        }
+    }
+    Ok(Some(Live {
+        rec,
+        url: grpc,
+        into_viewer: false,
+        viewer_url,
+    }))
+}
+
+/// Percent-encoding of a URL for a query parameter (all but unreserved characters).
+fn url_encode(s: &str) -> String {
+    s.bytes()
+        .map(|b| match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => {
+                (b as char).to_string()
+            }
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
 }

@@ -135,14 +135,6 @@ pub struct Space {
     pub free: Vec<Free>,
 }
 
-fn fnv1a(text: &str) -> String {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for b in text.bytes() {
-        h = (h ^ b as u64).wrapping_mul(0x100000001b3);
-    }
-    format!("{h:016x}")
-}
-
 impl Space {
     /// Parse and check a space file; errors name the file and the entry
     /// (`tune/space.json: free[3].path: unknown parameter body.muscles.XX.fmax`).
@@ -224,7 +216,7 @@ impl Space {
         }
         Ok(Self {
             origin: origin.to_string(),
-            hash: fnv1a(text),
+            hash: felis_sim::params::fnv1a(text),
             description: f.description,
             base_name: f.base,
             base,

@@ -81,6 +81,10 @@ pub struct Body {
     passive: Passive,
     wheel_damping: f64,
     touch_distance: f64,
+    /// The cat's bodies (trunk, six links) with their masses and body-local centres of
+    /// mass, from the parameters: rapier fills in its own mass properties only at the
+    /// first step.
+    cat_masses: Vec<(RigidBodyHandle, f64, Vector)>,
 }
 
 /// Rotate a vector by an angle.
@@ -248,6 +252,16 @@ impl Body {
                 )
             }),
         };
+        let mut cat_masses = vec![(trunk, m, Vector::new(com, 0.0))];
+        for leg in &legs {
+            for j in 0..3 {
+                cat_masses.push((
+                    leg.links[j],
+                    segs[j].mass.value,
+                    Vector::new(lengths[j] / 2.0, 0.0),
+                ));
+            }
+        }
         Self {
             world,
             ground_collider,
@@ -262,6 +276,7 @@ impl Body {
             passive,
             wheel_damping: t.wheel_damping.value,
             touch_distance: p.touch_distance.value,
+            cat_masses,
         }
     }
 
@@ -470,6 +485,20 @@ impl Body {
         let toe = Vector::new(f.x, f.y) + rot(Vector::new(self.lengths[2], 0.0), f.angle);
         pts[3] = [toe.x, toe.y];
         pts
+    }
+
+    /// Centre of mass of the trunk and both legs (m, world): the cat without its wheeled
+    /// support.
+    pub fn centre_of_mass(&self) -> [f64; 2] {
+        let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
+        for &(h, mass, local) in &self.cat_masses {
+            let p = self.pose_of(h);
+            let c = Vector::new(p.x, p.y) + rot(local, p.angle);
+            m += mass;
+            mx += mass * c.x;
+            my += mass * c.y;
+        }
+        [mx / m, my / m]
     }
 
     pub fn link_pose(&self, leg: usize, link: usize) -> Pose2 {

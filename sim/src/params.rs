@@ -373,7 +373,22 @@ pub const EMBEDDED: &[(&str, &str)] = &[
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).
 pub const DEFAULT_SET: &str = "physio-p1";
 
+/// FNV-1a (64 bit) of a text, as 16 hex digits: a short, stable fingerprint of a file or a
+/// parameter set (not a cryptographic hash).
+pub fn fnv1a(text: &str) -> String {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in text.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+    }
+    format!("{h:016x}")
+}
+
 impl ParamSet {
+    /// Fingerprint of the resolved set (its JSON serialisation): equal sets, equal hashes.
+    pub fn hash(&self) -> String {
+        fnv1a(&serde_json::to_string(self).expect("a parameter set serialises"))
+    }
+
     /// An embedded set by name.
     pub fn named(name: &str) -> Result<Self, ParamError> {
         let text = EMBEDDED

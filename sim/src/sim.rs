@@ -196,6 +196,9 @@ pub enum Event {
 pub struct LegObs {
     /// Hip, knee, ankle (rad, the paper's angles: extension positive).
     pub joints: [f64; 3],
+    /// Their angular velocities (rad/s, extension positive): the multibody's generalized
+    /// velocities, as the muscles see them.
+    pub joint_velocities: [f64; 3],
     pub muscles: [MuscleState; 7],
     pub phase: Phase,
     /// LO, SW, TD, ST.
@@ -222,6 +225,9 @@ pub struct Observation {
     pub support_speed: f64,
     pub trunk: Pose2,
     pub hip: [f64; 2],
+    /// Centre of mass of the cat's trunk and legs (m, world; the wheeled support is
+    /// apparatus, not cat).
+    pub com: [f64; 2],
     pub legs: [LegObs; 2],
     /// Body poses by name (`support`, `trunk`, `left/thigh`, ...).
     pub bodies: Vec<(String, Pose2)>,
@@ -635,10 +641,11 @@ impl Simulation {
     /// The observable state now.
     pub fn observe(&self) -> Observation {
         let legs = [0, 1].map(|l| {
-            let (q, _) = self.body.joints(l);
+            let (q, qd) = self.body.joints(l);
             let lc = &self.lcs[l];
             LegObs {
                 joints: q,
+                joint_velocities: qd,
                 muscles: self.last[l],
                 phase: lc.phase(),
                 synergies: lc.synergy_active(),
@@ -667,6 +674,7 @@ impl Simulation {
             support_speed: self.body.support_speed(),
             trunk: self.body.trunk_pose(),
             hip: self.body.hip(),
+            com: self.body.centre_of_mass(),
             legs,
             bodies,
             neurons: self

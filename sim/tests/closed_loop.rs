@@ -273,3 +273,25 @@ fn a_stall_ends_the_run_and_standing_before_the_first_step_is_not_one() {
     let (_, r) = experiment::run(tuned(), None, &Protocol::constant(0.3, 6.0), |_, _| {}).unwrap();
     assert!(!r.fallen, "{:?}", r.fall_reason);
 }
+
+/// The observed centre of mass lies within the cat (between hip and support, below the
+/// trunk, above the ground) from the first step on: rapier has no mass properties before
+/// its first step, so the observation computes it from the parameters.
+#[test]
+fn the_centre_of_mass_lies_within_the_cat() {
+    let mut sim =
+        Simulation::new(ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap()).unwrap();
+    for t_end in [0.0, 0.5, 2.0] {
+        sim.run_until(t_end);
+        let o = sim.observe();
+        let [x, y] = o.com;
+        assert!(
+            o.hip[0] < x && x < o.support.x && 0.0 < y && y < o.hip[1].max(o.support.y),
+            "t = {t_end}: com {:?}, hip {:?}, support ({}, {})",
+            o.com,
+            o.hip,
+            o.support.x,
+            o.support.y
+        );
+    }
+}

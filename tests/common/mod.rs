@@ -2,6 +2,8 @@
 //! port, HTTP calls, temporary folders, and the real `rerun` CLI.
 #![allow(dead_code)] // each test file uses a part
 
+pub mod browser;
+
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -100,6 +102,16 @@ impl Drop for Server {
             .arg(self.child.id().to_string())
             .status();
         let _ = self.child.wait();
+    }
+}
+
+/// A child process killed when dropped (SIGTERM, as Ctrl-C would).
+pub struct Proc(pub Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = Command::new("kill").arg(self.0.id().to_string()).status();
+        let _ = self.0.wait();
     }
 }
 
