@@ -311,6 +311,21 @@ fn headless_recordings_are_valid_and_reproducible() {
     assert!(same, "two recordings of the same inputs differ: {text}");
     // Self-describing: name, Felis version and revision, the parameter set and its hash,
     // the protocol, as recording properties.
+    // The blueprint's ids come from the layout, not from chance: both files hold the same.
+    let ids = |p: &std::path::Path| {
+        let (_, text) = rerun_cli(&["rrd", "print", p.to_str().unwrap()]);
+        let mut ids: Vec<String> = text
+            .split_whitespace()
+            .filter(|w| w.starts_with("/view/") || w.starts_with("/container/"))
+            .map(String::from)
+            .collect();
+        ids.sort();
+        ids.dedup();
+        ids
+    };
+    let (a, b) = (ids(&paths[0]), ids(&paths[1]));
+    assert!(a.len() >= 30, "blueprint panes: {a:?}");
+    assert_eq!(a, b, "the blueprints' ids differ");
     let (_, printed) = rerun_cli(&["rrd", "print", "-vv", paths[0].to_str().unwrap()]);
     for part in [
         "/__properties/felis",
@@ -630,7 +645,7 @@ fn wait_listening(port: u16) {
 fn streams_into_a_viewer_that_holds_the_port() {
     let dir = temp_dir("into-viewer");
     let port = free_port();
-    let _viewer = Proc(
+    let _viewer = Proc::spawn(
         Command::new("rerun")
             .args([
                 "--serve-grpc",
@@ -640,10 +655,9 @@ fn streams_into_a_viewer_that_holds_the_port() {
                 &port.to_string(),
             ])
             .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("the `rerun` CLI"),
-    );
+            .stderr(std::process::Stdio::null()),
+    )
+    .expect("the `rerun` CLI");
     wait_listening(port);
     let srv = Server::start(&[
         "--rate",
@@ -658,16 +672,15 @@ fn streams_into_a_viewer_that_holds_the_port() {
     srv.wait_sim(2.0);
     // Save what the viewer holds: a second client connects to it and records.
     let got = dir.join("got.rrd");
-    let saver = Proc(
+    let saver = Proc::spawn(
         Command::new("rerun")
             .args(["--connect", &format!("rerun+http://127.0.0.1:{port}/proxy")])
             .args(["--port", &free_port().to_string(), "--save"])
             .arg(&got)
             .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+            .stderr(std::process::Stdio::null()),
+    )
+    .unwrap();
     std::thread::sleep(Duration::from_secs(5));
     drop(saver);
     let (_, stats) = rerun_cli(&["rrd", "stats", got.to_str().unwrap()]);

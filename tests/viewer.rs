@@ -138,9 +138,15 @@ async fn look(name: &str, url: &str, scratch: &Path) -> String {
     let start = Instant::now();
     loop {
         tokio::time::sleep(Duration::from_secs(5)).await;
-        let png = c.screenshot().await.expect("a screenshot");
-        std::fs::write(&path, &png).unwrap();
-        match check(&decode(&png)) {
+        // A busy software rasteriser can miss WebDriver's deadline: try again.
+        let verdict = match c.screenshot().await {
+            Ok(png) => {
+                std::fs::write(&path, &png).unwrap();
+                check(&decode(&png))
+            }
+            Err(e) => Err(format!("no screenshot: {e}")),
+        };
+        match verdict {
             Ok(summary) => {
                 let _ = c.close().await;
                 return summary;
@@ -184,7 +190,7 @@ async fn stick_figure_and_plots_in_the_rerun_web_viewer() {
         .success();
     assert!(ok, "felis record");
     let (web, grpc) = (free_port(), free_port());
-    let _viewer = Proc(
+    let _viewer = Proc::spawn(
         Command::new("rerun")
             .args(["--web-viewer", "--bind", "127.0.0.1"])
             .args([
@@ -195,10 +201,9 @@ async fn stick_figure_and_plots_in_the_rerun_web_viewer() {
             ])
             .arg(&rrd)
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("the `rerun` CLI (pip install rerun-sdk==0.36.3) must be on PATH"),
-    );
+            .stderr(Stdio::null()),
+    )
+    .expect("the `rerun` CLI (pip install rerun-sdk==0.36.3) must be on PATH");
     let page = viewer_page(web, &format!("rerun+http://127.0.0.1:{grpc}/proxy"));
     eprintln!("recording: {}", look("recording", &page, &scratch).await);
 

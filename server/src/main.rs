@@ -4,6 +4,7 @@
 mod accept;
 mod api;
 mod bench;
+mod blueprint;
 mod cmaes;
 mod live;
 mod plot;

@@ -3,13 +3,11 @@
 //! sequence), decimated: the stick figure at ~60 Hz, the traces at a configurable rate
 //! (default 200 Hz). Series names and colours are logged once, as static data.
 
+use crate::blueprint::{self, Pane};
 use felis_sim::body::LEGS;
 use felis_sim::sim::LegObs;
 use felis_sim::{Event, Phase, Push, Simulation, JOINTS, MUSCLES, SYNERGIES};
-use rerun::blueprint::{
-    components::PanelState, Blueprint, BlueprintActivation, BlueprintPanel, Horizontal,
-    SelectionPanel, Spatial2DView, Tabs, TextLogView, TimePanel, TimeSeriesView, Vertical,
-};
+use rerun::blueprint::components::ContainerKind;
 use rerun::{Color, RecordingStream};
 
 pub const TIMELINE: &str = "sim_time";
@@ -336,13 +334,7 @@ impl Logger {
             &["ahead of the hip (m)".to_string(), "height (m)".to_string()],
             2,
         )?;
-        blueprint().send(
-            &rec,
-            BlueprintActivation {
-                make_active: true,
-                make_default: true,
-            },
-        )?;
+        blueprint::send(&rec, &layout(), TIMELINE)?;
         Ok(Self {
             rec,
             figure_dt: 1.0 / FIGURE_HZ,
@@ -554,66 +546,66 @@ fn describe(e: &Event) -> (f64, String) {
 }
 
 /// A time-series view of these entities.
-fn plot(name: String, paths: &[String]) -> rerun::blueprint::ContainerLike {
-    TimeSeriesView::new(name)
-        .with_origin("/")
-        .with_contents(paths.iter().map(|p| format!("+ /{p}")))
-        .into()
+fn plot(name: &str, paths: &[String]) -> Pane {
+    Pane::view(
+        "TimeSeries",
+        name,
+        "/",
+        paths.iter().map(|p| format!("+ /{p}")).collect(),
+    )
 }
 
 /// The stick figure on top, large; per leg a set of tabs (NPG, synergies and phase,
-/// activations, forces, muscle lengths and velocities, joints, ground force); Psi, speed
-/// and events at the bottom. The side panels start collapsed to leave the views the room.
-pub fn blueprint() -> Blueprint {
+/// activations, forces, muscle lengths and velocities, joints, ground force, toe height,
+/// steps); Psi, speed, centre of mass and events at the bottom. The side panels start
+/// collapsed to leave the views the room; the time panel shows `sim_time`.
+pub fn layout() -> Pane {
+    const LEG_TABS: [(&str, &[&str]); 13] = [
+        ("NPG neurons", &["npg"]),
+        ("synergies and swing", &["synergies", "phase"]),
+        ("activations", &["muscles/activation"]),
+        ("muscle forces (N)", &["muscles/force"]),
+        ("muscle lengths (L/L0)", &["muscles/length"]),
+        ("muscle velocities (L0/s)", &["muscles/velocity"]),
+        ("joints (deg)", &["joints/angle"]),
+        ("joint velocities (deg/s)", &["joints/velocity"]),
+        ("joint-stop torques (N m)", &["joints/limit_torque"]),
+        ("ground force (N)", &["ground_force"]),
+        ("toe height (m)", &["toe_height"]),
+        (
+            "steps: stance, swing, period (s), duty, AEP, PEP (m)",
+            &["gait"],
+        ),
+        ("other neurons (--trace all)", &["moss", "pfcm"]),
+    ];
     let leg = |l: &str| {
-        let tab = |name: &str, paths: &[&str]| {
-            let paths: Vec<String> = paths.iter().map(|p| format!("{l}/{p}")).collect();
-            plot(format!("{l}: {name}"), &paths)
-        };
-        Tabs::new([
-            tab("NPG neurons", &["npg"]),
-            tab("synergies and swing", &["synergies", "phase"]),
-            tab("activations", &["muscles/activation"]),
-            tab("muscle forces (N)", &["muscles/force"]),
-            tab("muscle lengths (L/L0)", &["muscles/length"]),
-            tab("muscle velocities (L0/s)", &["muscles/velocity"]),
-            tab("joints (deg)", &["joints/angle"]),
-            tab("joint velocities (deg/s)", &["joints/velocity"]),
-            tab("joint-stop torques (N m)", &["joints/limit_torque"]),
-            tab("ground force (N)", &["ground_force"]),
-            tab("toe height (m)", &["toe_height"]),
-            tab(
-                "steps: stance, swing, period (s), duty, AEP, PEP (m)",
-                &["gait"],
-            ),
-        ])
-        .with_name(l.to_string())
-        .into()
+        let tabs = LEG_TABS
+            .iter()
+            .map(|(name, paths)| {
+                let paths: Vec<String> = paths.iter().map(|p| format!("{l}/{p}")).collect();
+                plot(&format!("{l}: {name}"), &paths)
+            })
+            .collect();
+        Pane::split(ContainerKind::Tabs, tabs).named(l)
     };
-    Blueprint::new(
-        Vertical::new([
-            Spatial2DView::new("stick figure")
-                .with_origin("figure")
-                .into(),
-            Horizontal::new([leg("left"), leg("right")]).into(),
-            Horizontal::new([
-                plot(
-                    "Psi, speed (m/s), centre of mass (m)".into(),
-                    &["drive/psi".into(), "drive/speed".into(), "body/com".into()],
-                ),
-                TextLogView::new("events").with_origin("events").into(),
-            ])
-            .into(),
-        ])
-        .with_row_shares([0.42f32, 0.4, 0.18]),
+    Pane::split(
+        ContainerKind::Vertical,
+        vec![
+            Pane::view("2D", "stick figure", "/figure", vec!["+ $origin/**".into()]),
+            Pane::split(ContainerKind::Horizontal, vec![leg("left"), leg("right")]),
+            Pane::split(
+                ContainerKind::Horizontal,
+                vec![
+                    plot(
+                        "Psi, speed (m/s), centre of mass (m)",
+                        &["drive/psi".into(), "drive/speed".into(), "body/com".into()],
+                    ),
+                    Pane::view("TextLog", "events", "/events", vec!["+ $origin/**".into()]),
+                ],
+            ),
+        ],
     )
-    .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
-    .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
-    .with_time_panel(
-        TimePanel::new()
-            .with_state(PanelState::Collapsed)
-            .with_timeline(TIMELINE),
-    )
+    .with_shares(&[0.42, 0.4, 0.18])
 }
 
 /// A recording stream that writes an `.rrd` file. Two runs with the same inputs hold the

@@ -38,14 +38,13 @@ pub async fn browser(profile: &Path, args: &[&str]) -> (Proc, Client) {
         );
     }
     let port = free_port();
-    let driver = Proc(
+    let driver = Proc::spawn(
         Command::new(CHROMEDRIVER)
             .arg(format!("--port={port}"))
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start chromedriver"),
-    );
+            .stderr(Stdio::null()),
+    )
+    .expect("start chromedriver");
     let url = format!("http://127.0.0.1:{port}");
     until(
         "chromedriver to listen",

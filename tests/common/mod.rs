@@ -105,12 +105,23 @@ impl Drop for Server {
     }
 }
 
-/// A child process killed when dropped (SIGTERM, as Ctrl-C would).
-pub struct Proc(pub Child);
+/// A child process in its own process group, the whole group stopped when dropped (SIGTERM,
+/// as Ctrl-C would): the pip `rerun` command is a Python wrapper around the real binary,
+/// and chromedriver starts Chromium, so killing the child alone would leave them running.
+pub struct Proc(Child);
+
+impl Proc {
+    pub fn spawn(cmd: &mut Command) -> std::io::Result<Self> {
+        use std::os::unix::process::CommandExt;
+        cmd.process_group(0).spawn().map(Proc)
+    }
+}
 
 impl Drop for Proc {
     fn drop(&mut self) {
-        let _ = Command::new("kill").arg(self.0.id().to_string()).status();
+        let _ = Command::new("kill")
+            .args(["--", &format!("-{}", self.0.id())])
+            .status();
         let _ = self.0.wait();
     }
 }
