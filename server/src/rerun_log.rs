@@ -56,7 +56,7 @@ pub struct Tracing {
     #[arg(long = "trace-hz", default_value_t = DEFAULT_TRACE_HZ)]
     pub hz: f64,
     /// Which neurons to trace: `npg` (each leg's 14 NPG neurons) or `all` (every neuron
-    /// of both controllers: NPG, MOSS and PFCM).
+    /// of both controllers: NPG, MOSS, PFCM and the motor neurons).
     #[arg(long = "trace", value_enum, default_value_t)]
     pub neurons: Trace,
 }
@@ -71,7 +71,7 @@ impl Default for Tracing {
 }
 
 /// Which neurons are traced: the NPG's (light, the default) or every neuron of both
-/// controllers (NPG, MOSS, PFCM).
+/// controllers (NPG, MOSS, PFCM, motor neurons).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Trace {
     #[default]
@@ -224,7 +224,7 @@ fn styled(
     )
 }
 
-/// The neuron groups to trace: per leg and module (`npg`, `moss`, `pfcm`), the indices of
+/// The neuron groups to trace: per leg and module (`npg`, `moss`, `pfcm`, `mn`), the indices of
 /// its neurons and their names within the module.
 fn neuron_groups(names: &[String], trace: Trace) -> Vec<(String, Vec<usize>, Vec<String>)> {
     let mut groups: Vec<(String, Vec<usize>, Vec<String>)> = Vec::new();
@@ -576,7 +576,10 @@ pub fn layout() -> Pane {
             "steps: stance, swing, period (s), duty, AEP, PEP (m)",
             &["gait"],
         ),
-        ("other neurons (--trace all)", &["moss", "pfcm"]),
+        (
+            "other neurons (--trace all): MOSS, PFCM, MN",
+            &["moss", "pfcm", "mn"],
+        ),
     ];
     let leg = |l: &str| {
         let tabs = LEG_TABS
