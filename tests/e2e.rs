@@ -692,3 +692,62 @@ fn streams_into_a_viewer_that_holds_the_port() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_live_session_replays_from_its_command_log() {
+    // Driven at full speed, so commands land at steps nobody chose; the log says which.
+    let srv = Server::start(&["--rate", "max", "--rerun-port", "0"]);
+    srv.wait_sim(2.5);
+    srv.ok("PUT", "/api/psi", json!({"psi": 0.35, "ramp_s": 0.8}));
+    srv.wait_sim(srv.get("/api/state")["t"].as_f64().unwrap() + 1.0);
+    srv.ok(
+        "POST",
+        "/api/perturb",
+        json!({"body": "pelvis", "impulse": [0.25, 0.05]}),
+    );
+    srv.ok("PUT", "/api/rate", json!({"rate": 3}));
+    srv.ok(
+        "POST",
+        "/api/perturb",
+        json!({"body": "spine", "force": [-3.0, 0.0], "duration_s": 0.3}),
+    );
+    srv.ok("POST", "/api/first-step", json!({"leg": "right"}));
+    srv.ok("PUT", "/api/rate", json!({"rate": "max"}));
+    srv.wait_sim(srv.get("/api/state")["t"].as_f64().unwrap() + 2.0);
+    srv.ok("POST", "/api/pause", json!({}));
+    let state = srv.get("/api/state");
+    let metrics = srv.get("/api/metrics");
+    let session = srv.get("/api/session");
+    let inputs = session["inputs"].as_array().unwrap();
+    // The automatic first step, Psi, two pushes and the evoked step; rate and pause are no
+    // inputs of the simulation.
+    assert_eq!(inputs.len(), 5, "{session}");
+    assert_eq!(inputs[0]["first_step"], "left");
+    assert_eq!(session["params"], "physio-p1");
+
+    let dir = temp_dir("session");
+    let file = dir.join("session.json");
+    std::fs::write(&file, session.to_string()).unwrap();
+    let out = felis_json(&["run", "--experiment", file.to_str().unwrap(), "--json"]);
+    let run = &out["runs"][0];
+    assert_eq!(run["steps_simulated"], state["step"], "{run}");
+    assert_eq!(run["fallen"], state["fallen"]);
+    // The same gait, bit for bit: every figure of both legs, the speed and the lag.
+    for key in ["speed_m_s", "phase_lag", "legs"] {
+        assert_eq!(run[key], metrics[key], "{key}");
+    }
+    assert!(metrics["legs"]["left"]["steps"].as_u64().unwrap() >= 3);
+
+    // A reset starts a new session, of the set it runs; before a step there is nothing
+    // to replay.
+    srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
+    let (status, e) = srv.call("GET", "/api/session", None);
+    assert_eq!(status, 409, "{e}");
+    assert_eq!(srv.get("/api/params")["name"], "tuned");
+    srv.ok("POST", "/api/resume", json!({}));
+    srv.wait_sim(0.5);
+    let s = srv.get("/api/session");
+    assert_eq!(s["params"], "tuned");
+    assert_eq!(s["inputs"].as_array().unwrap().len(), 1, "{s}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

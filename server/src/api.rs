@@ -10,11 +10,11 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use axum::{Json, Router};
 use felis_sim::sim::{limits, InputError, Push};
-use felis_sim::{Leg, ParamSet};
+use felis_sim::{Input, Leg, ParamSet};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use serde_json::{json, Value};
-use std::sync::{Arc, RwLock};
+use std::sync::Arc;
 use utoipa::{OpenApi, ToSchema};
 
 /// Largest request body accepted (a full parameter set is about 70 kB).
@@ -23,8 +23,6 @@ pub const MAX_BODY_BYTES: usize = 256 * 1024;
 #[derive(Clone)]
 pub struct AppState {
     pub live: Live,
-    /// The parameter set the simulation runs with (updated on reset).
-    pub params: Arc<RwLock<ParamSet>>,
     pub recordings_dir: std::path::PathBuf,
     /// With a token, every mutating request and the stream need `Authorization: Bearer`.
     pub token: Option<Arc<str>>,
@@ -222,14 +220,11 @@ async fn put_psi(
     State(st): State<AppState>,
     Body(r): Body<PsiReq>,
 ) -> Result<Json<Value>, ApiError> {
-    send(
-        &st,
-        Command::SetPsi {
-            psi: finite("psi", r.psi)?,
-            ramp_s: finite("ramp_s", r.ramp_s)?,
-        },
-    )
-    .await
+    let input = Input::Psi {
+        psi: finite("psi", r.psi)?,
+        ramp_s: finite("ramp_s", r.ramp_s)?,
+    };
+    send(&st, Command::Input(input)).await
 }
 
 #[derive(Deserialize, ToSchema)]
@@ -246,7 +241,7 @@ async fn first_step(
 ) -> Result<Json<Value>, ApiError> {
     let leg = Leg::parse(&r.leg)
         .ok_or_else(|| ApiError::invalid("leg", "must be \"left\" or \"right\""))?;
-    send(&st, Command::FirstStep(leg)).await
+    send(&st, Command::Input(Input::FirstStep { first_step: leg })).await
 }
 
 #[derive(Deserialize, ToSchema)]
@@ -268,8 +263,7 @@ async fn perturb(
     Body(r): Body<PerturbReq>,
 ) -> Result<Json<Value>, ApiError> {
     let push = Push::from_fields(r.impulse, r.force, r.duration_s)?;
-    let cmd = Command::Push { body: r.body, push };
-    send(&st, cmd).await
+    send(&st, Command::Input(Input::Push { body: r.body, push })).await
 }
 
 #[utoipa::path(post, path = "/api/pause", responses((status = 200, body = Applied)))]
@@ -317,11 +311,7 @@ async fn reset(
             ))
         }
     };
-    let out = send(&st, Command::Reset(params.clone().map(Box::new))).await?;
-    if let Some(p) = params {
-        *st.params.write().expect("params lock") = p;
-    }
-    Ok(out)
+    send(&st, Command::Reset(params.map(Box::new))).await
 }
 
 #[derive(Deserialize, ToSchema)]
@@ -492,7 +482,18 @@ async fn metrics(State(st): State<AppState>) -> Json<Value> {
 
 #[utoipa::path(get, path = "/api/params", responses((status = 200, description = "the active parameter set", body = Object)))]
 async fn params(State(st): State<AppState>) -> Json<Value> {
-    Json(serde_json::to_value(&*st.params.read().expect("params lock")).expect("serialises"))
+    let params = st.live.snapshot.borrow().session.params.clone();
+    Json(serde_json::to_value(&*params).expect("serialises"))
+}
+
+#[utoipa::path(get, path = "/api/session", responses((status = 200, description = "the session since the start or the last reset as an experiment file (experiments/README.md): the parameter set, the Psi it began with, and every input (Psi, first step, push) at the step it applied, as `t_s` = step x dt; `felis run --experiment` of it steps through the same states and gives the same gait figures as `GET /api/metrics` at the same step", body = Object), (status = 409, description = "not replayable: nothing has run yet, longer than an experiment may last, or too many inputs", body = ErrorBody)))]
+async fn session(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+    let snap = st.live.snapshot.borrow().clone();
+    let e = snap
+        .session
+        .experiment(snap.state.step)
+        .map_err(|e| ApiError::new(StatusCode::CONFLICT, e, None))?;
+    Ok(Json(e.to_json()))
 }
 
 /// Snapshots are streamed at this rate at most.
@@ -560,6 +561,7 @@ pub fn router(st: AppState) -> Router {
         .route("/api/state", get(state))
         .route("/api/metrics", get(metrics))
         .route("/api/params", get(params))
+        .route("/api/session", get(session))
         .route("/api/psi", put(put_psi))
         .route("/api/first-step", post(first_step))
         .route("/api/perturb", post(perturb))
@@ -610,8 +612,8 @@ async fn limits() -> Json<Value> {
         description = "Live neuromechanical cat-locomotion experiments: the Maufroy et al. (2008) leg controller on a rapier2d hind-leg rig."
     ),
     paths(
-        healthz, info, state, metrics, params, limits, put_psi, first_step, perturb, pause, resume,
-        reset, put_rate, stream
+        healthz, info, state, metrics, params, session, limits, put_psi, first_step, perturb,
+        pause, resume, reset, put_rate, stream
     ),
     components(schemas(PsiReq, LegReq, PerturbReq, ResetReq, RateReq, Applied, ErrorBody))
 )]

@@ -49,12 +49,10 @@ fn start_loop(
 /// workers, as `felis serve`).
 fn serve_in_process(
     l: &live::Live,
-    params: &ParamSet,
     dir: &std::path::Path,
 ) -> Result<(SocketAddr, tokio::runtime::Runtime)> {
     let app = api::router(api::AppState {
         live: l.clone(),
-        params: std::sync::Arc::new(std::sync::RwLock::new(params.clone())),
         recordings_dir: dir.to_path_buf(),
         token: None,
         // Nobody opens the bench's dashboard.
@@ -108,7 +106,7 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     // 1. Pacing at rate 1, streaming and recording, with the HTTP API on loopback.
     eprintln!("live bench: {pace_s} s at rate 1 with Rerun streaming and recording...");
     let (l, h) = start(live::Rate::Factor(1.0), true, "paced")?;
-    let (addr, server_rt) = serve_in_process(&l, params, &dir)?;
+    let (addr, server_rt) = serve_in_process(&l, &dir)?;
     std::thread::sleep(std::time::Duration::from_millis(500));
     let (w0, t0) = (Instant::now(), sim_t(&l));
     // Command latency meanwhile: an HTTP PUT /api/psi until its response (which comes
@@ -173,7 +171,7 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
     const SLOW: usize = 2;
     let dir = std::env::temp_dir().join(format!("felis-load-{}", std::process::id()));
     let (l, h) = start_loop(params, psi, live::Rate::Factor(1.0), None)?;
-    let (addr, rt) = serve_in_process(&l, params, &dir)?;
+    let (addr, rt) = serve_in_process(&l, &dir)?;
     std::thread::sleep(Duration::from_millis(500));
     let rss0 = rss_kb();
     let deadline = Instant::now() + Duration::from_secs_f64(secs);

@@ -3,13 +3,14 @@
 //! reproducible from its command log), publishes the latest snapshot (watch) and
 //! broadcasts events.
 
-use felis_sim::experiment::{self, Legs};
+use felis_sim::experiment::{self, Experiment, Legs, ParamsSource, Protocol, TimedInput};
 use felis_sim::sim::InputError;
 use felis_sim::{
-    Event, Leg, LegSummary, ParamSet, Phase, Push, Simulation, Status, Step, MUSCLES, SYNERGIES,
+    Event, Input, Leg, LegSummary, ParamSet, Phase, Push, Simulation, Status, Step, MUSCLES,
+    SYNERGIES,
 };
 use serde::Serialize;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
@@ -38,15 +39,8 @@ pub const RATE_RANGE: (f64, f64) = (0.01, 100.0);
 
 #[derive(Debug, Clone)]
 pub enum Command {
-    SetPsi {
-        psi: f64,
-        ramp_s: f64,
-    },
-    FirstStep(Leg),
-    Push {
-        body: String,
-        push: Push,
-    },
+    /// Psi, a first step or a push: the inputs the session log keeps.
+    Input(Input),
     Pause,
     Resume,
     Reset(Option<Box<ParamSet>>),
@@ -168,10 +162,99 @@ pub struct Metrics {
     pub mechanics: felis_sim::mechanics::MechanicsReport,
 }
 
+/// What ran since the start or the last reset, replayable: the parameter set, the Psi it
+/// began with and every input with the step it applied at. The log is append-only and
+/// shared; a snapshot sees its first `len` inputs, so a snapshot's state and log agree.
+#[derive(Debug, Clone)]
+pub struct Session {
+    pub params: Arc<ParamSet>,
+    psi: f64,
+    dt: f64,
+    log: Arc<Mutex<Vec<(u64, Input)>>>,
+    len: usize,
+}
+
+/// A session keeps at most this many inputs (about 10 MB); beyond, it cannot be replayed
+/// (10 commands a second fill it in about 3 hours; a reset starts a new session).
+pub const MAX_SESSION_INPUTS: usize = 100_000;
+
+impl Session {
+    /// A new session of `sim`, whose set is `params`.
+    fn new(sim: &Simulation, params: ParamSet) -> Self {
+        Session {
+            params: Arc::new(params),
+            psi: sim.psi(),
+            dt: sim.dt(),
+            log: Arc::default(),
+            len: 0,
+        }
+    }
+
+    fn record(&mut self, step: u64, input: Input) {
+        if self.len <= MAX_SESSION_INPUTS {
+            // One more than the bound marks the log as full.
+            self.log.lock().expect("session log").push((step, input));
+            self.len += 1;
+        }
+    }
+
+    /// The session's first `steps` steps as an experiment: `felis run --experiment` of its
+    /// file (`Experiment::to_json`) steps through the same states. The gait figures are
+    /// taken from [`METRICS_SINCE_S`], as `GET /api/metrics` does.
+    pub fn experiment(&self, steps: u64) -> Result<Experiment, String> {
+        let dt = self.dt;
+        if self.len > MAX_SESSION_INPUTS {
+            return Err(format!(
+                "the session has more than {MAX_SESSION_INPUTS} inputs; reset to start a new one"
+            ));
+        }
+        let duration_s = steps as f64 * dt;
+        if !(duration_s > 0.0 && duration_s <= experiment::MAX_DURATION_S) {
+            return Err(format!(
+                "an experiment lasts (0, {}] s; the session has run {duration_s} s",
+                experiment::MAX_DURATION_S
+            ));
+        }
+        let log = self.log.lock().expect("session log");
+        let inputs = log[..self.len]
+            .iter()
+            // An input at the last step has not acted yet.
+            .filter(|(step, _)| *step < steps)
+            .map(|(step, input)| TimedInput {
+                t_s: *step as f64 * dt,
+                input: input.clone(),
+            })
+            .collect();
+        Ok(Experiment {
+            name: "session".into(),
+            version: 1,
+            description: format!(
+                "a live session of felis serve: {steps} steps of {dt} s since the start or the last reset"
+            ),
+            params: ParamsSource::of(&self.params),
+            dt_s: None,
+            protocol: Protocol {
+                psi_schedule: vec![(0.0, self.psi)],
+                psi_ramp_s: 0.0,
+                duration_s,
+                warmup_s: if duration_s > METRICS_SINCE_S { METRICS_SINCE_S } else { 0.0 },
+                first_leg: Leg::Left,
+                first_step_at_s: None,
+                perturbations: Vec::new(),
+                inputs,
+            },
+            sweep_psi: None,
+        })
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Snapshot {
     pub state: State,
     pub metrics: Metrics,
+    /// The session so far (`GET /api/session`, `GET /api/params`).
+    #[serde(skip)]
+    pub session: Session,
     /// `state` as JSON, serialised once per publication (not once per client request).
     #[serde(skip)]
     pub state_json: Arc<str>,
@@ -249,6 +332,7 @@ fn snapshot(
     paused: bool,
     recording: Option<String>,
     perturbation: Option<Perturbation>,
+    session: Session,
 ) -> Snapshot {
     let o = sim.observe();
     let g = sim.gait();
@@ -289,6 +373,7 @@ fn snapshot(
             .expect("a state serialises")
             .into(),
         state,
+        session,
         metrics: Metrics {
             t: o.t,
             since_s: METRICS_SINCE_S,
@@ -311,6 +396,7 @@ impl Loop {
     /// The loop's state from its options: the simulation and its loggers.
     fn build(opts: &Options) -> anyhow::Result<Self> {
         let sim = new_sim(&opts.params, opts.psi).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let session = Session::new(&sim, opts.params.clone());
         let live_log = match &opts.rerun {
             None => None,
             Some(rec) => Some(Logger::new(rec.clone(), &sim, opts.tracing, &live_about())?),
@@ -327,7 +413,7 @@ impl Loop {
             tracing: opts.tracing,
             live_log,
             file_log,
-            params: opts.params.clone(),
+            session,
             rate: opts.rate,
             paused: false,
             auto_start_s: opts.auto_start_s,
@@ -446,7 +532,8 @@ struct Loop {
     tracing: Tracing,
     live_log: Option<Logger>,
     file_log: Option<Recording>,
-    params: ParamSet,
+    /// The one owner of the running parameter set and of the command log.
+    session: Session,
     rate: Rate,
     paused: bool,
     auto_start_s: Option<f64>,
@@ -461,14 +548,16 @@ impl Loop {
     fn apply(&mut self, cmd: Command) -> Reply {
         let step = self.sim.step_count();
         match cmd {
-            Command::SetPsi { psi, ramp_s } => self.sim.ramp_psi(psi, ramp_s)?,
-            Command::FirstStep(leg) => {
-                self.sim.first_step(leg);
-                self.evoked = true;
-            }
-            Command::Push { body, push } => {
-                self.sim.push(&body, push)?;
-                self.perturbation = Some(self.applied(body, push));
+            Command::Input(input) => {
+                self.sim.apply(&input)?;
+                match &input {
+                    Input::FirstStep { .. } => self.evoked = true,
+                    Input::Push { body, push } => {
+                        self.perturbation = Some(self.applied(body.clone(), *push))
+                    }
+                    Input::Psi { .. } => {}
+                }
+                self.session.record(step, input);
             }
             Command::Pause => self.paused = true,
             Command::Resume => {
@@ -476,13 +565,13 @@ impl Loop {
                 self.reanchor();
             }
             Command::Reset(params) => {
-                let params = params.map_or_else(|| self.params.clone(), |p| *p);
+                let params = params.map_or_else(|| (*self.session.params).clone(), |p| *p);
                 let psi = self.sim.psi();
                 self.sim = new_sim(&params, psi).map_err(|e| InputError {
                     field: "params",
                     message: e.to_string(),
                 })?;
-                self.params = params;
+                self.session = Session::new(&self.sim, params);
                 if let Some(l) = &mut self.live_log {
                     l.restart(&self.sim, &live_about());
                 }
@@ -561,6 +650,7 @@ impl Loop {
             self.paused,
             self.recording(),
             self.perturbation.clone(),
+            self.session.clone(),
         )
     }
 
@@ -574,7 +664,12 @@ impl Loop {
         for _ in 0..n {
             if let Some(at) = self.auto_start_s {
                 if !self.evoked && self.sim.time() >= at {
-                    self.sim.first_step(Leg::Left);
+                    let input = Input::FirstStep {
+                        first_step: Leg::Left,
+                    };
+                    // Accepted by construction.
+                    let _ = self.sim.apply(&input);
+                    self.session.record(self.sim.step_count(), input);
                     self.evoked = true;
                 }
             }
@@ -698,6 +793,103 @@ mod tests {
         }
     }
 
+    /// The session's experiment replays the loop: the same observation (every joint,
+    /// muscle and neuron) and the same gait figures at the same step.
+    fn assert_replays(lp: &Loop) {
+        let e = lp.session.experiment(lp.sim.step_count()).unwrap();
+        let e = Experiment::from_json(&e.to_json().to_string()).unwrap();
+        let params = match &e.params {
+            ParamsSource::Named(n) => ParamSet::named(n).unwrap(),
+            ParamsSource::Inline(set) => (**set).clone(),
+        };
+        let (sim, report) = experiment::run(params, e.dt_s, &e.protocol, |_, _| ()).unwrap();
+        assert_eq!(sim.step_count(), lp.sim.step_count());
+        assert_eq!(
+            serde_json::to_string(&sim.observe()).unwrap(),
+            serde_json::to_string(&lp.sim.observe()).unwrap()
+        );
+        let live = lp.snapshot().metrics;
+        assert_eq!(report.figures.speed_m_s, live.speed_m_s);
+        assert_eq!(report.figures.phase_lag, live.phase_lag);
+        assert_eq!(report.figures.legs.left, live.legs.left);
+        assert_eq!(report.figures.legs.right, live.legs.right);
+    }
+
+    #[test]
+    fn a_session_replays_bit_for_bit() {
+        let mut lp = Loop::build(&options()).unwrap();
+        let (events, _) = broadcast::channel(1024);
+        let input = |lp: &mut Loop, i: Input| lp.apply(Command::Input(i)).unwrap();
+        lp.advance(1500, &events);
+        input(
+            &mut lp,
+            Input::Psi {
+                psi: 0.4,
+                ramp_s: 0.7,
+            },
+        );
+        lp.advance(1234, &events);
+        input(
+            &mut lp,
+            Input::Push {
+                body: "pelvis".into(),
+                push: Push::Impulse {
+                    impulse: [0.3, 0.1],
+                },
+            },
+        );
+        lp.apply(Command::Pause).unwrap();
+        input(
+            &mut lp,
+            Input::FirstStep {
+                first_step: Leg::Right,
+            },
+        );
+        lp.apply(Command::Resume).unwrap();
+        lp.advance(2000, &events);
+        input(
+            &mut lp,
+            Input::Psi {
+                psi: 0.15,
+                ramp_s: 0.0,
+            },
+        );
+        input(
+            &mut lp,
+            Input::Push {
+                body: "spine".into(),
+                push: Push::Force {
+                    force: [4.0, 0.0],
+                    duration_s: 0.4,
+                },
+            },
+        );
+        lp.apply(Command::SetRate(Rate::Factor(2.0))).unwrap();
+        lp.advance(2777, &events);
+        assert!(lp.sim.gait().steps(0).len() > 4, "it walks");
+        assert_replays(&lp);
+        // After a reset to an inline set, the session starts again from it.
+        let overlay = r#"{"name": "softer", "description": "d", "base": "tuned", "overrides": {"body.joints.damping": {"value": 0.03, "source": "gap"}}}"#;
+        lp.apply(Command::Reset(Some(Box::new(
+            ParamSet::from_json(overlay).unwrap(),
+        ))))
+        .unwrap();
+        lp.advance(3000, &events);
+        input(
+            &mut lp,
+            Input::Psi {
+                psi: 0.3,
+                ramp_s: 1.0,
+            },
+        );
+        lp.advance(2500, &events);
+        assert!(matches!(
+            lp.session.experiment(lp.sim.step_count()).unwrap().params,
+            ParamsSource::Inline(_)
+        ));
+        assert_replays(&lp);
+    }
+
     /// One thing a client can do to the loop, or simulated time passing.
     #[derive(Debug, Clone)]
     enum Op {
@@ -712,16 +904,16 @@ mod tests {
         let force = -70.0..70.0f64;
         prop_oneof![
             3 => (1u64..600).prop_map(Op::Advance),
-            1 => (-0.5..1.5f64, prop_oneof![Just(0.0), 0.0..3.0f64]).prop_map(|(psi, ramp_s)| Op::Cmd(Command::SetPsi { psi, ramp_s })),
-            2 => (body.clone(), comp.clone(), comp).prop_map(|(b, x, y)| Op::Cmd(Command::Push {
+            1 => (-0.5..1.5f64, prop_oneof![Just(0.0), 0.0..3.0f64]).prop_map(|(psi, ramp_s)| Op::Cmd(Command::Input(Input::Psi { psi, ramp_s }))),
+            2 => (body.clone(), comp.clone(), comp).prop_map(|(b, x, y)| Op::Cmd(Command::Input(Input::Push {
                 body: b.to_string(),
                 push: Push::Impulse { impulse: [x, y] },
-            })),
-            1 => (body, force.clone(), force, 0.0..2.0f64).prop_map(|(b, x, y, d)| Op::Cmd(Command::Push {
+            }))),
+            1 => (body, force.clone(), force, 0.0..2.0f64).prop_map(|(b, x, y, d)| Op::Cmd(Command::Input(Input::Push {
                 body: b.to_string(),
                 push: Push::Force { force: [x, y], duration_s: d },
-            })),
-            1 => prop::bool::ANY.prop_map(|l| Op::Cmd(Command::FirstStep(if l { Leg::Left } else { Leg::Right }))),
+            }))),
+            1 => prop::bool::ANY.prop_map(|l| Op::Cmd(Command::Input(Input::FirstStep { first_step: if l { Leg::Left } else { Leg::Right } }))),
             1 => Just(Op::Cmd(Command::Pause)),
             1 => Just(Op::Cmd(Command::Resume)),
             1 => Just(Op::Cmd(Command::Reset(None))),
@@ -781,7 +973,7 @@ mod tests {
             }
             // Whatever happened, a reset brings back a running model that steps.
             lp.apply(Command::Reset(None)).unwrap();
-            lp.apply(Command::SetPsi { psi: 0.25, ramp_s: 0.0 }).unwrap();
+            lp.apply(Command::Input(Input::Psi { psi: 0.25, ramp_s: 0.0 })).unwrap();
             prop_assert!(!lp.sim.fallen() && lp.sim.time() == 0.0);
             lp.advance(2000, &events);
             lp.advance(1000, &events);

@@ -330,6 +330,14 @@ pub(crate) fn load_params(name: &str) -> Result<ParamSet> {
     }
 }
 
+/// An experiment's parameter set: inline, embedded or from a file.
+pub(crate) fn experiment_params(source: &experiment::ParamsSource) -> Result<ParamSet> {
+    match source {
+        experiment::ParamsSource::Named(name) => load_params(name),
+        experiment::ParamsSource::Inline(set) => Ok((**set).clone()),
+    }
+}
+
 fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
     if !(common.duration.is_finite() && common.duration > 0.0) {
         bail!("--duration must be > 0");
@@ -346,8 +354,9 @@ fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
         duration_s: common.duration,
         warmup_s: common.warmup,
         first_leg: common.first_leg.into(),
-        first_step_at_s: common.first_step_at,
+        first_step_at_s: Some(common.first_step_at),
         perturbations: Vec::new(),
+        inputs: Vec::new(),
     })
 }
 
@@ -402,7 +411,7 @@ fn record(a: RecordArgs) -> Result<()> {
                     runs.len()
                 );
             }
-            (load_params(&e.params)?, runs.remove(0), e.dt_s)
+            (experiment_params(&e.params)?, runs.remove(0), e.dt_s)
         }
         None => (
             load_params(&a.run.common.params)?,
@@ -666,7 +675,6 @@ fn serve(a: ServeArgs) -> Result<()> {
     let stop_streams = stop.clone();
     let app = api::router(api::AppState {
         live,
-        params: std::sync::Arc::new(std::sync::RwLock::new(params)),
         recordings_dir: a.recordings_dir.clone(),
         token: a.token.as_deref().map(std::sync::Arc::from),
         rerun_url: rerun_stream.as_ref().map(|l| l.url.clone()),

@@ -7,7 +7,7 @@
 
 use crate::plot::{self, Band, Chart, Panel, Series, Style};
 use anyhow::{Context, Result};
-use felis_sim::experiment::{self, Experiment, Protocol, Report};
+use felis_sim::experiment::{self, Experiment, ParamsSource, Protocol, Report};
 use felis_sim::{Event, Gait, Leg, ParamSet, Phase, Simulation, Step, MUSCLES};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -180,7 +180,7 @@ pub fn run_all(jobs: &[(ParamSet, Option<f64>, Protocol)], quiet: bool) -> Resul
 
 /// The jobs of an experiment: its runs with their parameter set.
 pub fn jobs(e: &Experiment) -> Result<Vec<(ParamSet, Option<f64>, Protocol)>> {
-    let params = crate::load_params(&e.params)?;
+    let params = crate::experiment_params(&e.params)?;
     Ok(e.runs()
         .into_iter()
         .map(|p| (params.clone(), e.dt_s, p))
@@ -1229,8 +1229,9 @@ pub fn compute(quiet: bool, params: Option<&str>) -> Result<Results> {
         .iter()
         .map(|n| {
             let mut e = load(n)?;
-            if let Some(p) = params.filter(|_| e.params == felis_sim::params::DEFAULT_SET) {
-                e.params = p.to_string();
+            let default = ParamsSource::Named(felis_sim::params::DEFAULT_SET.into());
+            if let Some(p) = params.filter(|_| e.params == default) {
+                e.params = ParamsSource::Named(p.to_string());
             }
             Ok(e)
         })

@@ -613,7 +613,9 @@ fn measure(params: &ParamSet, o: &Objective, psi: f64) -> Result<RunFigures> {
         sim.gait()
             .steps(i)
             .last()
-            .map_or(p.first_step_at_s, |s| s.t_start + s.figures.period_s)
+            .map_or(p.first_step_at_s.unwrap_or(0.0), |s| {
+                s.t_start + s.figures.period_s
+            })
     };
     let t_end = sim.time();
     // The simulation's own stall time: one definition of a stall.

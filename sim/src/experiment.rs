@@ -3,7 +3,7 @@
 
 use crate::gait::{LegSummary, StepFigures};
 use crate::params::{parse_json, ParamError, ParamSet};
-use crate::sim::{Leg, Push, Simulation, Status};
+use crate::sim::{Input, Leg, Push, Simulation, Status};
 use serde::{Deserialize, Serialize};
 
 /// When the first step is evoked by default (s). Our choice: early, before the stance
@@ -20,9 +20,22 @@ pub struct Protocol {
     pub duration_s: f64,
     pub warmup_s: f64,
     pub first_leg: Leg,
-    pub first_step_at_s: f64,
+    /// When the first step is evoked; None: never (but by an input).
+    pub first_step_at_s: Option<f64>,
     /// Perturbations, sorted by time.
     pub perturbations: Vec<TimedPush>,
+    /// Any further inputs, sorted by time (a live session's command log): applied after
+    /// the schedule, perturbations and first step due at the same step, in this order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub inputs: Vec<TimedInput>,
+}
+
+/// An input at a given time of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TimedInput {
+    pub t_s: f64,
+    #[serde(flatten)]
+    pub input: Input,
 }
 
 /// A perturbation at a given time of a run.
@@ -42,9 +55,42 @@ impl Protocol {
             duration_s,
             warmup_s: 5.0,
             first_leg: Leg::Left,
-            first_step_at_s: DEFAULT_FIRST_STEP_AT,
+            first_step_at_s: Some(DEFAULT_FIRST_STEP_AT),
             perturbations: Vec::new(),
+            inputs: Vec::new(),
         }
+    }
+
+    /// Every input of the run in the order it applies: the Psi schedule, the
+    /// perturbations, the first step, then the further inputs; sorted by time, stable.
+    pub fn timeline(&self) -> Vec<TimedInput> {
+        let psi = self.psi_schedule.iter().map(|&(t_s, psi)| TimedInput {
+            t_s,
+            input: Input::Psi {
+                psi,
+                ramp_s: if t_s > 0.0 { self.psi_ramp_s } else { 0.0 },
+            },
+        });
+        let pushes = self.perturbations.iter().map(|p| TimedInput {
+            t_s: p.t_s,
+            input: Input::Push {
+                body: p.body.clone(),
+                push: p.push,
+            },
+        });
+        let first = self.first_step_at_s.map(|t_s| TimedInput {
+            t_s,
+            input: Input::FirstStep {
+                first_step: self.first_leg,
+            },
+        });
+        let mut v: Vec<TimedInput> = psi
+            .chain(pushes)
+            .chain(first)
+            .chain(self.inputs.iter().cloned())
+            .collect();
+        v.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        v
     }
 
     /// Parse `"0:0.1,10:0.4,20:0.1"`.
@@ -271,9 +317,8 @@ pub fn run(
         Some(dt) => Simulation::with_dt(params, dt)?,
         None => Simulation::new(params)?,
     };
+    let timeline = protocol.timeline();
     let mut next = 0;
-    let mut next_push = 0;
-    let mut evoked = false;
     let mut measuring = false;
     let dt = sim.dt();
     while sim.time() < protocol.duration_s - 0.5 * dt && !sim.fallen() {
@@ -282,29 +327,10 @@ pub fn run(
             sim.start_mechanics();
             measuring = true;
         }
-        while next < protocol.psi_schedule.len()
-            && protocol.psi_schedule[next].0 <= sim.time() + 0.5 * dt
-        {
-            // Values were validated by check_schedule; an invalid one is ignored.
-            let (t, psi) = protocol.psi_schedule[next];
-            let _ = if t > 0.0 && protocol.psi_ramp_s > 0.0 {
-                sim.ramp_psi(psi, protocol.psi_ramp_s)
-            } else {
-                sim.set_psi(psi)
-            };
+        while next < timeline.len() && timeline[next].t_s <= sim.time() + 0.5 * dt {
+            // Validated when the protocol was made; an invalid input is ignored.
+            let _ = sim.apply(&timeline[next].input);
             next += 1;
-        }
-        while next_push < protocol.perturbations.len()
-            && protocol.perturbations[next_push].t_s <= sim.time() + 0.5 * dt
-        {
-            // Validated by Experiment::from_json; an invalid one is ignored.
-            let p = &protocol.perturbations[next_push];
-            let _ = sim.push(&p.body, p.push);
-            next_push += 1;
-        }
-        if !evoked && sim.time() + 0.5 * dt >= protocol.first_step_at_s {
-            sim.first_step(protocol.first_leg);
-            evoked = true;
         }
         let events = sim.step().to_vec();
         on_step(&sim, &events);
@@ -359,14 +385,43 @@ pub struct Experiment {
     pub name: String,
     pub version: u32,
     pub description: String,
-    /// An embedded parameter set's name or a file path (the caller resolves it).
-    pub params: String,
+    pub params: ParamsSource,
     /// Time step (s); None: the parameter set's.
     pub dt_s: Option<f64>,
     /// The run (for a sweep: its template; Psi comes from `sweep_psi`).
     pub protocol: Protocol,
     /// One run per value at constant Psi, instead of the schedule.
     pub sweep_psi: Option<Vec<f64>>,
+}
+
+/// Where an experiment's parameter set comes from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum ParamsSource {
+    /// An embedded set's name or a file path (the caller resolves it).
+    Named(String),
+    /// A whole set, inline (a live session's set after a reset with an object).
+    Inline(Box<ParamSet>),
+}
+
+/// The set's name (a file path for a file).
+impl std::fmt::Display for ParamsSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ParamsSource::Named(name) => f.write_str(name),
+            ParamsSource::Inline(set) => f.write_str(&set.name),
+        }
+    }
+}
+
+impl ParamsSource {
+    /// The embedded set's name if that is what `set` is, else `set` inline.
+    pub fn of(set: &ParamSet) -> Self {
+        match ParamSet::named(&set.name) {
+            Ok(named) if named.hash() == set.hash() => ParamsSource::Named(set.name.clone()),
+            _ => ParamsSource::Inline(Box::new(set.clone())),
+        }
+    }
 }
 
 /// The file's shape; see `experiments/README.md`.
@@ -377,7 +432,7 @@ struct ExperimentFile {
     version: u32,
     description: String,
     #[serde(default = "default_params")]
-    params: String,
+    params: serde_json::Value,
     duration_s: f64,
     #[serde(default)]
     dt_s: Option<f64>,
@@ -386,7 +441,7 @@ struct ExperimentFile {
     #[serde(default)]
     first_leg: Leg,
     #[serde(default = "default_first_step_at")]
-    first_step_at_s: f64,
+    first_step_at_s: Option<f64>,
     #[serde(default)]
     psi_schedule: Option<Vec<(f64, f64)>>,
     #[serde(default)]
@@ -395,6 +450,64 @@ struct ExperimentFile {
     sweep_psi: Option<Vec<f64>>,
     #[serde(default)]
     perturbations: Vec<PushFile>,
+    #[serde(default)]
+    inputs: Vec<InputFile>,
+}
+
+/// One of `inputs`: a Psi change (`psi`, `ramp_s`), a first step (`first_step`), or a
+/// push (`body` with `impulse`, or `force` and `duration_s`); the API's request bodies.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InputFile {
+    t_s: f64,
+    #[serde(default)]
+    psi: Option<f64>,
+    #[serde(default)]
+    ramp_s: Option<f64>,
+    #[serde(default)]
+    first_step: Option<Leg>,
+    #[serde(default)]
+    body: Option<String>,
+    #[serde(default)]
+    impulse: Option<[f64; 2]>,
+    #[serde(default)]
+    force: Option<[f64; 2]>,
+    #[serde(default)]
+    duration_s: Option<f64>,
+}
+
+impl InputFile {
+    /// The input it describes; the error names the field.
+    fn input(self) -> Result<Input, crate::InputError> {
+        let bad = |field, message: &str| crate::InputError {
+            field,
+            message: message.into(),
+        };
+        let push_fields =
+            self.impulse.is_some() || self.force.is_some() || self.duration_s.is_some();
+        let input = match (self.psi, self.first_step, self.body) {
+            (Some(psi), None, None) if !push_fields => Input::Psi {
+                psi,
+                ramp_s: self.ramp_s.unwrap_or(0.0),
+            },
+            (None, Some(leg), None) if !push_fields && self.ramp_s.is_none() => {
+                Input::FirstStep { first_step: leg }
+            }
+            (None, None, Some(body)) if self.ramp_s.is_none() => Input::Push {
+                body,
+                push: Push::from_fields(self.impulse, self.force, self.duration_s)?,
+            },
+            (None, None, None) => return Err(bad("psi", "give psi, first_step or body")),
+            _ => {
+                return Err(bad(
+                    "psi",
+                    "one input each: psi (with ramp_s), first_step, or body (with its push)",
+                ))
+            }
+        };
+        input.check()?;
+        Ok(input)
+    }
 }
 
 #[derive(Deserialize)]
@@ -410,14 +523,14 @@ struct PushFile {
     duration_s: Option<f64>,
 }
 
-fn default_params() -> String {
-    crate::params::DEFAULT_SET.to_string()
+fn default_params() -> serde_json::Value {
+    crate::params::DEFAULT_SET.into()
 }
 fn default_warmup() -> f64 {
     5.0
 }
-fn default_first_step_at() -> f64 {
-    DEFAULT_FIRST_STEP_AT
+fn default_first_step_at() -> Option<f64> {
+    Some(DEFAULT_FIRST_STEP_AT)
 }
 
 /// Longest run a protocol file may ask for (s).
@@ -458,9 +571,32 @@ impl Experiment {
                 "must be >= 0 and below duration_s".into(),
             );
         }
-        if !(f.first_step_at_s.is_finite() && f.first_step_at_s >= 0.0) {
-            return fail("first_step_at_s".into(), "must be >= 0".into());
+        if f.first_step_at_s
+            .is_some_and(|t| !(t.is_finite() && t >= 0.0))
+        {
+            return fail(
+                "first_step_at_s".into(),
+                "must be >= 0 (or null: never)".into(),
+            );
         }
+        let params = match f.params {
+            serde_json::Value::String(name) => ParamsSource::Named(name),
+            v @ serde_json::Value::Object(_) => ParamsSource::Inline(Box::new(
+                ParamSet::from_json(&v.to_string()).or_else(|e| {
+                    let path = match e.path.as_str() {
+                        "" => "params".to_string(),
+                        p => format!("params.{p}"),
+                    };
+                    fail(path, e.message)
+                })?,
+            )),
+            _ => {
+                return fail(
+                    "params".into(),
+                    "a set's name, a file, or a parameter-set object".into(),
+                )
+            }
+        };
         if !(f.psi_ramp_s.is_finite() && f.psi_ramp_s >= 0.0) {
             return fail("psi_ramp_s".into(), "must be >= 0".into());
         }
@@ -510,11 +646,24 @@ impl Experiment {
                 push,
             });
         }
+        let mut inputs: Vec<TimedInput> = Vec::new();
+        for (i, x) in f.inputs.into_iter().enumerate() {
+            let at = |field: &str| format!("inputs[{i}].{field}");
+            if !(x.t_s.is_finite() && x.t_s >= 0.0 && x.t_s < f.duration_s) {
+                return fail(at("t_s"), "must be in [0, duration_s)".into());
+            }
+            if inputs.last().is_some_and(|q| x.t_s < q.t_s) {
+                return fail(at("t_s"), "inputs must be sorted by time".into());
+            }
+            let t_s = x.t_s;
+            let input = x.input().or_else(|e| fail(at(e.field), e.message))?;
+            inputs.push(TimedInput { t_s, input });
+        }
         Ok(Experiment {
             name: f.name,
             version: f.version,
             description: f.description,
-            params: f.params,
+            params,
             dt_s: f.dt_s,
             protocol: Protocol {
                 psi_schedule: schedule,
@@ -524,9 +673,37 @@ impl Experiment {
                 first_leg: f.first_leg,
                 first_step_at_s: f.first_step_at_s,
                 perturbations,
+                inputs,
             },
             sweep_psi: f.sweep_psi,
         })
+    }
+
+    /// The experiment in its file's shape: `from_json` of its text gives it back.
+    pub fn to_json(&self) -> serde_json::Value {
+        let p = &self.protocol;
+        let mut v = serde_json::json!({
+            "name": self.name,
+            "version": self.version,
+            "description": self.description,
+            "params": self.params,
+            "duration_s": p.duration_s,
+            "warmup_s": p.warmup_s,
+            "first_leg": p.first_leg,
+            "first_step_at_s": p.first_step_at_s,
+            "psi_ramp_s": p.psi_ramp_s,
+            "perturbations": p.perturbations,
+            "inputs": p.inputs,
+        });
+        let m = v.as_object_mut().expect("an object");
+        if let Some(dt) = self.dt_s {
+            m.insert("dt_s".into(), dt.into());
+        }
+        match &self.sweep_psi {
+            Some(values) => m.insert("sweep_psi".into(), serde_json::json!(values)),
+            None => m.insert("psi_schedule".into(), serde_json::json!(p.psi_schedule)),
+        };
+        v
     }
 
     /// The runs it describes: one, or one per swept Psi value.
@@ -654,10 +831,13 @@ mod tests {
     fn defaults_fill_what_a_file_leaves_out() {
         let e =
             Experiment::from_json(&format!(r#"{{{BASE}, "psi_schedule": [[0, 0.2]]}}"#)).unwrap();
-        assert_eq!(e.params, crate::params::DEFAULT_SET);
+        assert_eq!(
+            e.params,
+            ParamsSource::Named(crate::params::DEFAULT_SET.into())
+        );
         assert_eq!(e.protocol.warmup_s, 5.0);
         assert_eq!(e.protocol.first_leg, Leg::Left);
-        assert_eq!(e.protocol.first_step_at_s, DEFAULT_FIRST_STEP_AT);
+        assert_eq!(e.protocol.first_step_at_s, Some(DEFAULT_FIRST_STEP_AT));
         assert!(e.protocol.perturbations.is_empty() && e.sweep_psi.is_none());
     }
 
@@ -684,6 +864,18 @@ mod tests {
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 11, "body": "pelvis", "impulse": [0.1, 0]}}]}}"#), "perturbations[0].t_s"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 2, "body": "pelvis", "impulse": [0.1, 0]}}, {{"t_s": 1, "body": "spine", "impulse": [0.1, 0]}}]}}"#), "perturbations[1].t_s"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "body": "pelvis", "impulse": [0.1, 0], "when": 3}}]}}"#), "perturbations[0].when"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "psi": 2}}]}}"#), "inputs[0].psi"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "psi": 0.2, "ramp_s": -1}}]}}"#), "inputs[0].ramp_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "first_step": "middle"}}]}}"#), "inputs[0].first_step"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "psi": 0.2, "first_step": "left"}}]}}"#), "inputs[0].psi"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1}}]}}"#), "inputs[0].psi"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "body": "tail", "impulse": [0.1, 0]}}]}}"#), "inputs[0].body"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "body": "pelvis", "force": [1, 0]}}]}}"#), "inputs[0].duration_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 12, "first_step": "left"}}]}}"#), "inputs[0].t_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 2, "psi": 0.1}}, {{"t_s": 1, "psi": 0.2}}]}}"#), "inputs[1].t_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "first_step_at_s": -1}}"#), "first_step_at_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "params": 3}}"#), "params"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "params": {{"name": "x", "base": "tuned", "colour": 1}}}}"#), "params.colour"),
         ];
         for (text, field) in cases {
             let e = parse_err(&text);
@@ -715,6 +907,100 @@ mod tests {
         });
         assert_eq!(seen.len(), 1);
         assert!((seen[0].0 - 0.3).abs() < 1e-9 && seen[0].1 == "pelvis");
+    }
+
+    #[test]
+    fn inputs_are_the_schedule_in_general_form() {
+        // The same run written with the schedule's fields and as a command log of inputs.
+        let fields = format!(
+            r#"{{{BASE}, "psi_schedule": [[0, 0.2], [1.5, 0.4]], "psi_ramp_s": 0.5,
+                "first_leg": "right", "first_step_at_s": 0.05,
+                "perturbations": [{{"t_s": 2, "body": "pelvis", "impulse": [0.2, 0]}}]}}"#
+        );
+        let log = format!(
+            r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "first_step_at_s": null, "inputs": [
+                {{"t_s": 0.05, "first_step": "right"}},
+                {{"t_s": 1.5, "psi": 0.4, "ramp_s": 0.5}},
+                {{"t_s": 2, "body": "pelvis", "impulse": [0.2, 0]}}]}}"#
+        );
+        let a = Experiment::from_json(&fields).unwrap().protocol;
+        let b = Experiment::from_json(&log).unwrap().protocol;
+        assert_eq!(b.first_step_at_s, None);
+        assert_eq!(a.timeline(), b.timeline());
+        let p = ParamSet::named("tuned").unwrap();
+        let run_of = |p0: &Protocol| {
+            let r = run(
+                p.clone(),
+                None,
+                &Protocol {
+                    duration_s: 4.0,
+                    warmup_s: 1.0,
+                    ..p0.clone()
+                },
+                |_, _| (),
+            )
+            .unwrap()
+            .1;
+            assert!(r.figures.legs.left.steps > 2, "{r:?}");
+            (r.figures, r.mechanics, r.steps_simulated, r.fallen)
+        };
+        assert_eq!(run_of(&a), run_of(&b));
+        // Without its first step the log's run stands: no steps at all.
+        let standing = Protocol {
+            inputs: b.inputs[1..].to_vec(),
+            duration_s: 4.0,
+            warmup_s: 1.0,
+            ..b
+        };
+        let r = run(p, None, &standing, |_, _| ()).unwrap().1;
+        assert_eq!(r.figures.legs.left.steps + r.figures.legs.right.steps, 0);
+    }
+
+    #[test]
+    fn a_file_written_reads_back_the_same() {
+        for text in [
+            include_str!("../../experiments/fig9.json"),
+            include_str!("../../experiments/sweep.json"),
+            include_str!("../../experiments/perturb.json"),
+            include_str!("../../experiments/oscillator.json"),
+            &format!(
+                r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "first_step_at_s": null, "dt_s": 0.00025,
+                    "inputs": [{{"t_s": 0.05, "first_step": "right"}}, {{"t_s": 1, "psi": 0.4, "ramp_s": 0.5}},
+                    {{"t_s": 2, "body": "spine", "force": [1, 0], "duration_s": 0.5}}]}}"#
+            ),
+        ] {
+            let e = Experiment::from_json(text).unwrap();
+            let again = Experiment::from_json(&e.to_json().to_string()).unwrap();
+            assert_eq!(again, e);
+        }
+    }
+
+    #[test]
+    fn a_set_inline_or_by_name() {
+        let tuned = ParamSet::named("tuned").unwrap();
+        assert_eq!(
+            ParamsSource::of(&tuned),
+            ParamsSource::Named("tuned".into())
+        );
+        let (path, mut damping) = tuned
+            .leaves()
+            .into_iter()
+            .find(|(k, _)| k == "body.joints.damping")
+            .unwrap();
+        damping.value *= 0.5;
+        let changed = tuned.with_values(&[(path, damping)]).unwrap();
+        assert_eq!(
+            ParamsSource::of(&changed),
+            ParamsSource::Inline(Box::new(changed.clone()))
+        );
+        let inline = format!(
+            r#"{{{BASE}, "sweep_psi": [0.1], "params": {}}}"#,
+            serde_json::to_string(&tuned).unwrap()
+        );
+        assert_eq!(
+            Experiment::from_json(&inline).unwrap().params,
+            ParamsSource::Inline(Box::new(tuned))
+        );
     }
 
     fn experiment_run(p: &Protocol, on_step: impl FnMut(&Simulation, &[crate::Event])) {

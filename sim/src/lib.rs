@@ -27,7 +27,7 @@ pub mod sim;
 pub use controller::{LegController, Phase, SYNERGIES};
 pub use gait::{Gait, LegSummary, Step, StepFigures};
 pub use params::{ParamError, ParamSet};
-pub use sim::{Event, FallReason, InputError, Leg, Observation, Push, Simulation, Status};
+pub use sim::{Event, FallReason, Input, InputError, Leg, Observation, Push, Simulation, Status};
 
 /// The seven muscles of a leg, in the order used everywhere.
 pub const MUSCLES: [&str; 7] = ["IP", "AB", "PB", "VL", "Gas", "TA", "Sol"];

@@ -114,6 +114,34 @@ impl Push {
     }
 }
 
+/// One input to a running simulation, applied at the next step boundary: what the API's
+/// commands, an experiment's schedule and a live session's command log are made of.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Input {
+    /// Set the descending drive Psi, or ramp it linearly over `ramp_s` (0: at once).
+    Psi { psi: f64, ramp_s: f64 },
+    /// Evoke a step of this leg (the stimulus that starts walking).
+    FirstStep { first_step: Leg },
+    /// Perturb a named body.
+    Push {
+        body: String,
+        #[serde(flatten)]
+        push: Push,
+    },
+}
+
+impl Input {
+    /// Whether the simulation would accept this input.
+    pub fn check(&self) -> Result<(), InputError> {
+        match self {
+            Input::Psi { psi, ramp_s } => check_psi(*psi).and(check_ramp(*ramp_s)),
+            Input::FirstStep { .. } => Ok(()),
+            Input::Push { body, push } => push.check(body).map(|_| ()),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Leg {
@@ -404,9 +432,7 @@ impl Simulation {
     /// Ramp Psi linearly to `psi` over `ramp_s` seconds.
     pub fn ramp_psi(&mut self, psi: f64, ramp_s: f64) -> Result<(), InputError> {
         check_psi(psi)?;
-        if !(ramp_s.is_finite() && ramp_s >= 0.0) {
-            return Err(bad("ramp_s", "must be a finite number >= 0"));
-        }
+        check_ramp(ramp_s)?;
         if ramp_s == 0.0 {
             return self.set_psi(psi);
         }
@@ -466,6 +492,18 @@ impl Simulation {
         // Reported as an event of the step at whose start it applies.
         self.pushed.push((body, push));
         Ok(())
+    }
+
+    /// Apply an input from the next step boundary.
+    pub fn apply(&mut self, input: &Input) -> Result<(), InputError> {
+        match input {
+            Input::Psi { psi, ramp_s } => self.ramp_psi(*psi, *ramp_s),
+            Input::FirstStep { first_step } => {
+                self.first_step(*first_step);
+                Ok(())
+            }
+            Input::Push { body, push } => self.push(body, *push),
+        }
     }
 
     /// Where a push on a named body acts (world, m), or None for an unknown body.
@@ -709,6 +747,14 @@ fn check_psi(psi: f64) -> Result<(), InputError> {
         Ok(())
     } else {
         Err(bad("psi", format!("must be a number in [0, 1], got {psi}")))
+    }
+}
+
+fn check_ramp(ramp_s: f64) -> Result<(), InputError> {
+    if ramp_s.is_finite() && ramp_s >= 0.0 {
+        Ok(())
+    } else {
+        Err(bad("ramp_s", "must be a finite number >= 0"))
     }
 }
 
