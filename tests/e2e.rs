@@ -158,34 +158,41 @@ fn serve_drive_and_refuse_bad_input() {
     assert!((s["psi"].as_f64().unwrap() - 0.4).abs() < 1e-12);
     srv.wait_sim(s["t"].as_f64().unwrap() + 0.5);
 
-    // The OpenAPI document lists every route, and its GET routes answer.
+    // The OpenAPI document (made from the router's own table) lists every operation,
+    // and each answers with a status it documents: GETs as they are, the others with an
+    // empty body (refused, or a pause, undone below).
     let doc = srv.get("/api/openapi.json");
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let paths = doc["paths"].as_object().unwrap();
-    for p in [
-        "/api/state",
-        "/api/metrics",
-        "/api/psi",
-        "/api/first-step",
-        "/api/perturb",
-        "/api/pause",
-        "/api/resume",
-        "/api/reset",
-        "/api/rate",
-        "/api/params",
-        "/api/stream",
-        "/healthz",
-    ] {
-        assert!(
-            paths.contains_key(p),
-            "{p} missing from the OpenAPI document"
-        );
-    }
-    for (p, ops) in paths {
-        if ops.get("get").is_some() && p != "/api/stream" {
-            srv.get(p);
+    assert!(paths.len() >= 19, "{:?}", paths.keys());
+    for (path, ops) in paths {
+        for (method, op) in ops.as_object().unwrap() {
+            let method = method.to_uppercase();
+            if method == "POST" && path == "/api/reset" {
+                continue; // resets the run this test goes on with; driven below
+            }
+            let url = format!("{}{}", srv.base, path.replace("{name}", "nosuch"));
+            let req = ureq::request(&method, &url).timeout(Duration::from_secs(10));
+            let res = if method == "GET" {
+                req.call()
+            } else {
+                req.set("Content-Type", "application/json")
+                    .send_string("{}")
+            };
+            let status = match res {
+                Ok(r) => r.status(),
+                Err(ureq::Error::Status(code, _)) => code,
+                Err(e) => panic!("{method} {path}: {e}"),
+            };
+            let documented = op["responses"].as_object().unwrap();
+            assert!(
+                documented.contains_key(&status.to_string()),
+                "{method} {path} answered {status}, documented {:?}",
+                documented.keys()
+            );
         }
     }
+    srv.ok("POST", "/api/resume", json!({}));
 
     // Record a few seconds through the API, stop, list, download, verify with rerun.
     srv.ok("POST", "/api/recordings", json!({"name": "api-walk"}));

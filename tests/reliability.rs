@@ -49,20 +49,41 @@ fn a_token_guards_mutations_and_the_stream() {
     let (code, _) = status(with_auth("PUT", &url("/api/psi"), Some(&bearer)).send_string(body));
     assert_eq!(code, 200);
     assert_eq!(srv.get("/api/state")["psi"], 0.3);
-    // Every mutating route is guarded, unknown ones too (nothing to probe without it).
-    for (m, p) in [
-        ("POST", "/api/pause"),
-        ("POST", "/api/reset"),
-        ("POST", "/api/recordings"),
-        ("DELETE", "/api/recordings/current"),
-        ("PUT", "/api/rate"),
-        ("POST", "/api/perturb"),
-        ("POST", "/api/first-step"),
-        ("POST", "/api/nonesuch"),
-    ] {
-        let (code, _) = status(with_auth(m, &url(p), None).send_string("{}"));
-        assert_eq!(code, 401, "{m} {p}");
+    // Every operation of the OpenAPI document but the plain reads is guarded: a missing
+    // and a wrong token are refused (and the document says so); reads stay open.
+    let doc = srv.get("/api/openapi.json");
+    let mut guarded = 0;
+    for (path, ops) in doc["paths"].as_object().unwrap() {
+        let url = url(&path.replace("{name}", "nosuch"));
+        for (method, op) in ops.as_object().unwrap() {
+            let m = method.to_uppercase();
+            let send = |auth: Option<&str>| {
+                let r = with_auth(&m, &url, auth);
+                status(if m == "GET" {
+                    r.call()
+                } else {
+                    r.send_string("{}")
+                })
+                .0
+            };
+            if m == "GET" && path != "/api/stream" {
+                assert_ne!(send(None), 401, "{m} {path} is a read");
+                continue;
+            }
+            guarded += 1;
+            for auth in [None, Some("Bearer wrong-token-0123456789")] {
+                assert_eq!(send(auth), 401, "{m} {path} with {auth:?}");
+            }
+            assert!(
+                op["responses"].get("401").is_some(),
+                "{m} {path}: 401 undocumented"
+            );
+        }
     }
+    assert!(guarded >= 10, "{guarded} guarded operations");
+    // Unknown routes too (nothing to probe without the token).
+    let (code, _) = status(with_auth("POST", &url("/api/nonesuch"), None).send_string("{}"));
+    assert_eq!(code, 401);
     // The stream: header or, for EventSource, the query parameter.
     let (code, _) = status(with_auth("GET", &url("/api/stream"), None).call());
     assert_eq!(code, 401);

@@ -7,7 +7,6 @@ use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::StatusCode;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post, put};
 use axum::{Json, Router};
 use felis_sim::sim::{limits, InputError, Push};
 use felis_sim::{Input, Leg, ParamSet};
@@ -16,6 +15,7 @@ use serde::Deserialize;
 use serde_json::{json, Value};
 use std::sync::Arc;
 use utoipa::{OpenApi, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
 
 /// Largest request body accepted (a full parameter set is about 70 kB).
 pub const MAX_BODY_BYTES: usize = 256 * 1024;
@@ -215,7 +215,7 @@ struct PsiReq {
     ramp_s: f64,
 }
 
-#[utoipa::path(put, path = "/api/psi", request_body = PsiReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/psi", request_body = PsiReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn put_psi(
     State(st): State<AppState>,
     Body(r): Body<PsiReq>,
@@ -234,7 +234,7 @@ struct LegReq {
     leg: String,
 }
 
-#[utoipa::path(post, path = "/api/first-step", request_body = LegReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/first-step", request_body = LegReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn first_step(
     State(st): State<AppState>,
     Body(r): Body<LegReq>,
@@ -257,7 +257,7 @@ struct PerturbReq {
     duration_s: Option<f64>,
 }
 
-#[utoipa::path(post, path = "/api/perturb", request_body = PerturbReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/perturb", request_body = PerturbReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn perturb(
     State(st): State<AppState>,
     Body(r): Body<PerturbReq>,
@@ -266,12 +266,12 @@ async fn perturb(
     send(&st, Command::Input(Input::Push { body: r.body, push })).await
 }
 
-#[utoipa::path(post, path = "/api/pause", responses((status = 200, body = Applied)))]
+#[utoipa::path(post, path = "/api/pause", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn pause(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     send(&st, Command::Pause).await
 }
 
-#[utoipa::path(post, path = "/api/resume", responses((status = 200, body = Applied)))]
+#[utoipa::path(post, path = "/api/resume", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn resume(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     send(&st, Command::Resume).await
 }
@@ -286,7 +286,7 @@ struct ResetReq {
     params: Option<Value>,
 }
 
-#[utoipa::path(post, path = "/api/reset", request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/reset", request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn reset(
     State(st): State<AppState>,
     Body(r): Body<ResetReq>,
@@ -338,7 +338,7 @@ struct ErrorBody {
     field: Option<String>,
 }
 
-#[utoipa::path(put, path = "/api/rate", request_body = RateReq, responses((status = 200, body = Applied), (status = 400, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/rate", request_body = RateReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn put_rate(
     State(st): State<AppState>,
     Body(r): Body<RateReq>,
@@ -389,7 +389,7 @@ struct RecordingReq {
     name: String,
 }
 
-#[utoipa::path(post, path = "/api/recordings", request_body = RecordingReq, responses((status = 200, body = Applied), (status = 422, body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/recordings", request_body = RecordingReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "a recording is in progress, or the name is taken", body = ErrorBody), (status = 507, description = "the recordings folder is not writable or has too little free space", body = ErrorBody)))]
 async fn start_recording(
     State(st): State<AppState>,
     Body(r): Body<RecordingReq>,
@@ -399,13 +399,30 @@ async fn start_recording(
     send(&st, Command::StartRecording { name: r.name, path }).await
 }
 
-#[utoipa::path(delete, path = "/api/recordings/current", responses((status = 200, body = Applied), (status = 422, body = ErrorBody)))]
+#[utoipa::path(delete, path = "/api/recordings/current", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "no recording in progress", body = ErrorBody)))]
 async fn stop_recording(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     send(&st, Command::StopRecording).await
 }
 
-#[utoipa::path(get, path = "/api/recordings", responses((status = 200, description = "the recordings: name, bytes, and whether in progress", body = Object)))]
-async fn list_recordings(State(st): State<AppState>) -> Json<Value> {
+/// One `.rrd` file in the recordings folder.
+#[derive(serde::Serialize, ToSchema)]
+struct RecordingEntry {
+    name: String,
+    bytes: u64,
+    /// Whether it is the recording in progress.
+    recording: bool,
+}
+
+#[derive(serde::Serialize, ToSchema)]
+struct Recordings {
+    /// By name.
+    recordings: Vec<RecordingEntry>,
+    /// The recording in progress, if any.
+    current: Option<String>,
+}
+
+#[utoipa::path(get, path = "/api/recordings", responses((status = 200, description = "the recordings folder's `.rrd` files", body = Recordings)))]
+async fn list_recordings(State(st): State<AppState>) -> Json<Recordings> {
     let current = st.live.snapshot.borrow().state.recording.clone();
     let mut list = Vec::new();
     if let Ok(dir) = std::fs::read_dir(&st.recordings_dir) {
@@ -419,15 +436,22 @@ async fn list_recordings(State(st): State<AppState>) -> Json<Value> {
                     .to_string();
                 let bytes = e.metadata().map(|m| m.len()).unwrap_or(0);
                 let recording = current.as_deref() == Some(name.as_str());
-                list.push(json!({"name": name, "bytes": bytes, "recording": recording}));
+                list.push(RecordingEntry {
+                    name,
+                    bytes,
+                    recording,
+                });
             }
         }
     }
-    list.sort_by(|a, b| a["name"].as_str().cmp(&b["name"].as_str()));
-    Json(json!({"recordings": list, "current": current}))
+    list.sort_by(|a, b| a.name.cmp(&b.name));
+    Json(Recordings {
+        recordings: list,
+        current,
+    })
 }
 
-#[utoipa::path(get, path = "/api/recordings/{name}", params(("name" = String, Path, description = "recording name")), responses((status = 200, description = "the .rrd file", content_type = "application/octet-stream"), (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/recordings/{name}", params(("name" = String, Path, description = "a recording name, optionally with `.rrd`")), responses((status = 200, description = "the .rrd file", content_type = "application/octet-stream"), (status = 404, description = "no such recording", body = ErrorBody), (status = 409, description = "still recording", body = ErrorBody), (status = 422, description = "not a recording name", body = ErrorBody)))]
 async fn get_recording(
     State(st): State<AppState>,
     axum::extract::Path(name): axum::extract::Path<String>,
@@ -465,7 +489,7 @@ async fn get_recording(
         .into_response())
 }
 
-#[utoipa::path(get, path = "/api/state", responses((status = 200, description = "time, Psi, rate, paused, fallen, support x and speed, each leg's phase, synergies, contact, joint angles, activations", body = Object)))]
+#[utoipa::path(get, path = "/api/state", responses((status = 200, description = "the latest state: time, Psi, rate, pause, recording, status, the support, each leg and the stick figure", body = crate::live::State)))]
 async fn state(State(st): State<AppState>) -> Response {
     let json = st.live.snapshot.borrow().state_json.clone();
     (
@@ -475,12 +499,12 @@ async fn state(State(st): State<AppState>) -> Response {
         .into_response()
 }
 
-#[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = Object)))]
+#[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = crate::live::Metrics)))]
 async fn metrics(State(st): State<AppState>) -> Json<Value> {
     Json(serde_json::to_value(&st.live.snapshot.borrow().metrics).expect("serialises"))
 }
 
-#[utoipa::path(get, path = "/api/params", responses((status = 200, description = "the active parameter set", body = Object)))]
+#[utoipa::path(get, path = "/api/params", responses((status = 200, description = "the running parameter set, in the parameter file's format (sim/params/README.md)", body = Object)))]
 async fn params(State(st): State<AppState>) -> Json<Value> {
     let params = st.live.snapshot.borrow().session.params.clone();
     Json(serde_json::to_value(&*params).expect("serialises"))
@@ -503,7 +527,7 @@ const STREAM_HZ: u64 = 30;
 /// fall event). A slow client skips snapshots (only the latest is kept) and, past the
 /// broadcast buffer, events; it never holds up the simulation. The stream ends when the
 /// simulation loop stops (server shutdown).
-#[utoipa::path(get, path = "/api/stream", responses((status = 200, description = "text/event-stream: `snapshot` events (the state, <= 30 Hz) and `event` events (touch_down, lift_off, phase, fall)")))]
+#[utoipa::path(get, path = "/api/stream", responses((status = 200, description = "`snapshot` events (the state, as `GET /api/state`, <= 30 Hz) and `event` events (touch_down, lift_off, phase, push, fall)", content_type = "text/event-stream"), (status = 401, description = "a token is configured and this request lacks it (header or `access_token`)", body = ErrorBody)))]
 async fn stream(
     State(st): State<AppState>,
 ) -> Sse<impl tokio_stream::Stream<Item = Result<SseEvent, std::convert::Infallible>>> {
@@ -536,52 +560,77 @@ async fn stream(
     .keep_alive(KeepAlive::default())
 }
 
-#[utoipa::path(get, path = "/api/info", responses((status = 200, description = "how to reach the server's other outputs: `rerun_url`, the live Rerun stream's gRPC address (null if off); `rerun_into_viewer`, true if Felis streams into a viewer that already listened there instead of serving the stream; `viewer_url`, the Rerun web viewer the server hosts, opened on the stream (null if none); `token_required`, whether mutating requests and the stream need a bearer token", body = Object)))]
-async fn info(State(st): State<AppState>) -> Json<Value> {
-    Json(json!({
-        "rerun_url": st.rerun_url,
-        "rerun_into_viewer": st.rerun_into_viewer,
-        "viewer_url": st.viewer_url,
-        "token_required": st.token.is_some(),
-    }))
+/// How to reach the server's other outputs.
+#[derive(serde::Serialize, ToSchema)]
+struct Info {
+    /// The live Rerun stream's gRPC address (null if off).
+    rerun_url: Option<String>,
+    /// Felis streams into a viewer that already listened there instead of serving it.
+    rerun_into_viewer: bool,
+    /// The Rerun web viewer the server hosts, opened on the stream (null if none).
+    viewer_url: Option<String>,
+    /// Whether mutating requests and the stream need a bearer token.
+    token_required: bool,
 }
 
-#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Object)))]
-async fn healthz() -> Json<Value> {
-    Json(json!({"ok": true}))
+#[utoipa::path(get, path = "/api/info", responses((status = 200, body = Info)))]
+async fn info(State(st): State<AppState>) -> Json<Info> {
+    Json(Info {
+        rerun_url: st.rerun_url.clone(),
+        rerun_into_viewer: st.rerun_into_viewer,
+        viewer_url: st.viewer_url.clone(),
+        token_required: st.token.is_some(),
+    })
+}
+
+#[derive(serde::Serialize, ToSchema)]
+struct Health {
+    ok: bool,
+}
+
+#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Health)))]
+async fn healthz() -> Json<Health> {
+    Json(Health { ok: true })
+}
+
+#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "this document (OpenAPI 3.1)", body = Object)))]
+async fn openapi_json() -> Json<Value> {
+    Json(openapi().clone())
 }
 
 async fn not_found() -> ApiError {
     ApiError::new(StatusCode::NOT_FOUND, "no such route", None)
 }
 
+/// Every route with its OpenAPI operation: the document is made from this, so it lists
+/// exactly the routes the server has.
+fn routes() -> OpenApiRouter<AppState> {
+    use utoipa_axum::routes;
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .routes(routes!(healthz))
+        .routes(routes!(state))
+        .routes(routes!(metrics))
+        .routes(routes!(params))
+        .routes(routes!(session))
+        .routes(routes!(put_psi))
+        .routes(routes!(first_step))
+        .routes(routes!(perturb))
+        .routes(routes!(pause))
+        .routes(routes!(resume))
+        .routes(routes!(reset))
+        .routes(routes!(put_rate))
+        .routes(routes!(stream))
+        .routes(routes!(start_recording, list_recordings))
+        .routes(routes!(stop_recording))
+        .routes(routes!(get_recording))
+        .routes(routes!(limits))
+        .routes(routes!(info))
+        .routes(routes!(openapi_json))
+}
+
 pub fn router(st: AppState) -> Router {
-    Router::new()
-        .route("/healthz", get(healthz))
-        .route("/api/state", get(state))
-        .route("/api/metrics", get(metrics))
-        .route("/api/params", get(params))
-        .route("/api/session", get(session))
-        .route("/api/psi", put(put_psi))
-        .route("/api/first-step", post(first_step))
-        .route("/api/perturb", post(perturb))
-        .route("/api/pause", post(pause))
-        .route("/api/resume", post(resume))
-        .route("/api/reset", post(reset))
-        .route("/api/rate", put(put_rate))
-        .route("/api/stream", get(stream))
-        .route(
-            "/api/recordings",
-            post(start_recording).get(list_recordings),
-        )
-        .route(
-            "/api/recordings/current",
-            axum::routing::delete(stop_recording),
-        )
-        .route("/api/recordings/{name}", get(get_recording))
-        .route("/api/limits", get(limits))
-        .route("/api/info", get(info))
-        .route("/api/openapi.json", get(|| async { Json(openapi()) }))
+    let (api, _) = routes().split_for_parts();
+    api
         // The dashboard: `/` and its files under `/web/`; any other route is a JSON 404.
         .merge(crate::web::routes())
         .fallback(not_found)
@@ -600,9 +649,9 @@ pub fn router(st: AppState) -> Router {
         .with_state(st)
 }
 
-#[utoipa::path(get, path = "/api/limits", responses((status = 200, description = "every input bound", body = Object)))]
-async fn limits() -> Json<Value> {
-    Json(limits_json())
+#[utoipa::path(get, path = "/api/limits", responses((status = 200, description = "every numeric input bound", body = Limits)))]
+async fn limits() -> Json<Limits> {
+    Json(LIMITS)
 }
 
 #[derive(OpenApi)]
@@ -611,24 +660,36 @@ async fn limits() -> Json<Value> {
         title = "Felis",
         description = "Live neuromechanical cat-locomotion experiments: the Maufroy et al. (2008) leg controller on a rapier2d hind-leg rig."
     ),
-    paths(
-        healthz, info, state, metrics, params, session, limits, put_psi, first_step, perturb,
-        pause, resume, reset, put_rate, stream
-    ),
-    components(schemas(PsiReq, LegReq, PerturbReq, ResetReq, RateReq, Applied, ErrorBody))
+    components(schemas(
+        PsiReq,
+        LegReq,
+        PerturbReq,
+        ResetReq,
+        RateReq,
+        RecordingReq,
+        Applied,
+        ErrorBody
+    ))
 )]
 struct ApiDoc;
 
 /// The OpenAPI document: paths and responses from the handlers' annotations; the request
 /// bodies' schemas from [`request_schemas`], which state every bound exactly.
-pub fn openapi() -> Value {
-    let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("serialises");
-    for (name, schema) in request_schemas() {
-        doc["components"]["schemas"][name] = schema;
-    }
-    // Reset takes an empty body (the current set).
-    doc["paths"]["/api/reset"]["post"]["requestBody"]["required"] = json!(false);
-    doc
+pub fn openapi() -> &'static Value {
+    static DOC: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    DOC.get_or_init(|| {
+        let (_, api) = routes().split_for_parts();
+        let mut doc = serde_json::to_value(api).expect("serialises");
+        for (name, schema) in request_schemas() {
+            doc["components"]["schemas"][name] = schema;
+        }
+        // The download's name: a recording name, with or without its extension.
+        doc["paths"]["/api/recordings/{name}"]["get"]["parameters"][0]["schema"]["pattern"] =
+            json!(RECORDING_NAME_PATTERN.replace('$', r"(\.rrd)?$"));
+        // Reset takes an empty body (the current set).
+        doc["paths"]["/api/reset"]["post"]["requestBody"]["required"] = json!(false);
+        doc
+    })
 }
 
 /// JSON Schemas of the request bodies, from the same constants the server checks against,
@@ -706,14 +767,28 @@ pub fn request_schemas() -> Vec<(&'static str, Value)> {
 /// What [`check_recording_name`] accepts, as a regular expression.
 pub const RECORDING_NAME_PATTERN: &str = "^[A-Za-z0-9_-]{1,64}$";
 
-/// Documented input bounds, for `GET /api/limits` and the README.
-pub fn limits_json() -> Value {
-    json!({
-        "psi": [0.0, 1.0],
-        "impulse_n_s_max": limits::MAX_IMPULSE,
-        "force_n_max": limits::MAX_FORCE,
-        "force_duration_s_max": limits::MAX_FORCE_DURATION,
-        "rate": [RATE_RANGE.0, RATE_RANGE.1],
-        "body_bytes_max": MAX_BODY_BYTES,
-    })
+/// Every numeric input bound (`GET /api/limits`).
+#[derive(serde::Serialize, ToSchema)]
+pub struct Limits {
+    /// [min, max] of Psi.
+    psi: [f64; 2],
+    /// Largest impulse component (N s).
+    impulse_n_s_max: f64,
+    /// Largest force component (N).
+    force_n_max: f64,
+    /// Longest force (s).
+    force_duration_s_max: f64,
+    /// [min, max] of a numeric rate.
+    rate: [f64; 2],
+    /// Largest request body (bytes).
+    body_bytes_max: usize,
 }
+
+pub const LIMITS: Limits = Limits {
+    psi: [0.0, 1.0],
+    impulse_n_s_max: limits::MAX_IMPULSE,
+    force_n_max: limits::MAX_FORCE,
+    force_duration_s_max: limits::MAX_FORCE_DURATION,
+    rate: [RATE_RANGE.0, RATE_RANGE.1],
+    body_bytes_max: MAX_BODY_BYTES,
+};

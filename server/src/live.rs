@@ -34,6 +34,29 @@ impl Serialize for Rate {
     }
 }
 
+/// A number in [`RATE_RANGE`], or "max".
+impl utoipa::PartialSchema for Rate {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, OneOfBuilder, Type};
+        OneOfBuilder::new()
+            .item(
+                ObjectBuilder::new()
+                    .schema_type(Type::Number)
+                    .minimum(Some(RATE_RANGE.0))
+                    .maximum(Some(RATE_RANGE.1)),
+            )
+            .item(
+                ObjectBuilder::new()
+                    .schema_type(Type::String)
+                    .enum_values(Some(["max"])),
+            )
+            .description(Some("simulated seconds per wall second, or \"max\""))
+            .into()
+    }
+}
+
+impl utoipa::ToSchema for Rate {}
+
 /// Bounds of `Rate::Factor`.
 pub const RATE_RANGE: (f64, f64) = (0.01, 100.0);
 
@@ -83,7 +106,7 @@ impl From<InputError> for CommandError {
 pub type Reply = Result<u64, CommandError>;
 
 /// One leg's state for the API.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct LegState {
     pub phase: Phase,
     /// Active synergies among LO, SW, TD, ST.
@@ -97,7 +120,7 @@ pub struct LegState {
 }
 
 /// The latest state, as `GET /api/state` returns it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct State {
     pub t: f64,
     pub step: u64,
@@ -119,20 +142,21 @@ pub struct State {
 
 /// The stick figure as the dashboard's canvas draws it (m, world: x forward, y up), the
 /// same points the Rerun logger draws.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Figure {
     /// The front support's hinge, where the spine rides on its wheels.
     pub support: [f64; 2],
     /// The hip, at the back of the pelvis: the trunk is the line support -> hip.
     pub hip: [f64; 2],
     /// Hip, knee, ankle and toe of each leg.
+    #[schema(value_type = Legs<Vec<Vec<f64>>>)]
     pub legs: Legs<[[f64; 2]; 4]>,
     /// The ground's height (the rig's frame puts it at y = 0).
     pub ground_y: f64,
 }
 
 /// A perturbation as applied, so clients (the dashboard's arrow, tests) can see it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Perturbation {
     pub body: String,
     /// `impulse` (N s) or `force` (N).
@@ -148,7 +172,7 @@ pub struct Perturbation {
 }
 
 /// Gait metrics so far, as `GET /api/metrics` returns them.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Metrics {
     pub t: f64,
     /// Figures over the whole run after the first 2 s.

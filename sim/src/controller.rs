@@ -8,6 +8,7 @@ use crate::params::{ControllerParams, NeuronP, ParamError, SensoryP};
 use crate::MUSCLES;
 
 /// The NPG modules.
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum Phase {
     /// Extensor module active (stance).

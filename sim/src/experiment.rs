@@ -257,6 +257,7 @@ impl Figures {
 }
 
 /// One value per leg.
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Legs<T> {
     pub left: T,

@@ -7,6 +7,7 @@
 use serde::Serialize;
 
 /// The figures of one step (or their means over several).
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct StepFigures {
     pub stance_s: f64,
@@ -18,13 +19,16 @@ pub struct StepFigures {
     /// AEP - PEP (m).
     pub support_length_m: f64,
     /// Lift-off minus the NPG's switch to F before it (s): how promptly the foot leaves
-    /// the ground when the flexor phase begins. NaN if the step had no switch to F.
+    /// the ground when the flexor phase begins. NaN (null in JSON) if the step had no
+    /// switch to F.
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub lift_delay_s: f64,
     /// Highest toe height above the ground during the swing (m).
     pub clearance_m: f64,
 }
 
 /// One completed step of one leg.
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Step {
     /// Touch-down that opened the step (s).
@@ -49,6 +53,7 @@ struct LegTrack {
 }
 
 /// Means over a set of steps of one leg.
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct LegSummary {
     pub steps: usize,

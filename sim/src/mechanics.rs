@@ -22,6 +22,7 @@ pub struct Mechanics {
 }
 
 /// One joint's share of the torque carried by its limit.
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct JointMechanics {
     /// |limit torque| impulse / |muscle torque| impulse over the window.
@@ -31,6 +32,7 @@ pub struct JointMechanics {
 }
 
 /// One muscle's load.
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MuscleMechanics {
     pub peak_force_over_fmax: f64,
@@ -39,6 +41,7 @@ pub struct MuscleMechanics {
 }
 
 /// What `felis run --json` reports as `mechanics`.
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MechanicsReport {
     pub from_s: f64,
