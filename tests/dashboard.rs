@@ -346,9 +346,7 @@ async fn dashboard_in_headless_chromium() {
     // pressed down, the model may also crouch and stop stepping: a stall.)
     assert!(
         (banner.contains("The model has fallen")
-            && ["hip_too_low", "pitch", "diverged"]
-                .iter()
-                .any(|r| banner.contains(r)))
+            && ["hip_too_low", "pitch"].iter().any(|r| banner.contains(r)))
             || (banner.contains("The model has stopped stepping") && banner.contains("stalled")),
         "{banner}"
     );

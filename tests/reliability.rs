@@ -225,14 +225,30 @@ fn the_strongest_push_gives_a_reported_fall_and_reset_walks_again() {
     let reason = s["status"]["reason"].as_str().unwrap();
     // Pressed down, the model may also crouch on both feet and stop stepping: a stall, a
     // reported end of the run like a fall.
-    assert!(
-        ["hip_too_low", "pitch", "diverged", "stalled"].contains(&reason),
-        "{s}"
-    );
+    assert!(["hip_too_low", "pitch", "stalled"].contains(&reason), "{s}");
     assert_eq!(s["status"]["state"], "fallen");
-    // The state is frozen and finite; reset brings back a walking model.
-    let text = srv.get("/api/state").to_string();
-    assert!(!text.contains("NaN"));
+    // The state is frozen and finite (serde_json writes a NaN as null: no number of the
+    // body may be null); reset brings back a walking model.
+    let s = srv.get("/api/state");
+    fn finite(v: &serde_json::Value) -> bool {
+        match v {
+            serde_json::Value::Null => false,
+            serde_json::Value::Array(a) => a.iter().all(finite),
+            serde_json::Value::Object(m) => m.values().all(finite),
+            _ => true,
+        }
+    }
+    for key in [
+        "t",
+        "psi",
+        "support_x",
+        "support_speed",
+        "legs",
+        "figure",
+        "status",
+    ] {
+        assert!(finite(&s[key]), "{key}: {}", s[key]);
+    }
     srv.ok("POST", "/api/reset", json!({}));
     let s = srv.wait_sim(6.0);
     assert_eq!(s["fallen"], false, "{s}");

@@ -933,7 +933,7 @@ mod tests {
                 body: b.to_string(),
                 push: Push::Impulse { impulse: [x, y] },
             }))),
-            1 => (body, force.clone(), force, 0.0..2.0f64).prop_map(|(b, x, y, d)| Op::Cmd(Command::Input(Input::Push {
+            1 => (body.clone(), force.clone(), force, 0.0..2.0f64).prop_map(|(b, x, y, d)| Op::Cmd(Command::Input(Input::Push {
                 body: b.to_string(),
                 push: Push::Force { force: [x, y], duration_s: d },
             }))),
@@ -941,6 +941,13 @@ mod tests {
             1 => Just(Op::Cmd(Command::Pause)),
             1 => Just(Op::Cmd(Command::Resume)),
             1 => Just(Op::Cmd(Command::Reset(None))),
+            // At the limits exactly: Psi jumps between its bounds, the largest impulse.
+            1 => prop::bool::ANY.prop_map(|hi| Op::Cmd(Command::Input(Input::Psi { psi: if hi { 1.0 } else { 0.0 }, ramp_s: 0.0 }))),
+            1 => (body, prop::sample::select(vec![-1.0, 0.0, 1.0]), prop::sample::select(vec![-1.0, 1.0])).prop_map(|(b, x, y)| {
+                let m = felis_sim::sim::limits::MAX_IMPULSE;
+                Op::Cmd(Command::Input(Input::Push { body: b.to_string(), push: Push::Impulse { impulse: [x * m, y * m] } }))
+            }),
+            1 => prop_oneof![Just(Rate::Max), (0.01..100.0f64).prop_map(Rate::Factor)].prop_map(|r| Op::Cmd(Command::SetRate(r))),
             // (The path is set in the case's own folder.)
             1 => prop::sample::select(vec!["a", "b"]).prop_map(|n| Op::Cmd(Command::StartRecording {
                 name: n.to_string(),
@@ -950,13 +957,19 @@ mod tests {
         ]
     }
 
-    /// Every number of the observable state is finite, unless the run has diverged (and
-    /// then it says so).
-    fn finite_or_diverged(lp: &Loop) -> bool {
-        let o = lp.sim.observe();
-        let json = serde_json::to_string(&o).unwrap();
-        !json.contains("null")
-            || matches!(
+    /// Every number of the observable state is finite (serde_json writes a NaN as null;
+    /// an observation has no optional field), and the run has not diverged.
+    fn finite_and_not_diverged(lp: &Loop) -> bool {
+        fn finite(v: &serde_json::Value) -> bool {
+            match v {
+                serde_json::Value::Null => false,
+                serde_json::Value::Array(a) => a.iter().all(finite),
+                serde_json::Value::Object(m) => m.values().all(finite),
+                _ => true,
+            }
+        }
+        finite(&serde_json::to_value(lp.sim.observe()).unwrap())
+            && !matches!(
                 lp.sim.status(),
                 Status::Fallen {
                     reason: felis_sim::FallReason::Diverged,
@@ -966,7 +979,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
 
         #[test]
         fn random_command_sequences_never_break_the_loop(seq in prop::collection::vec(op(), 1..14)) {
@@ -989,7 +1002,7 @@ mod tests {
                     }
                     Op::Advance(n) => lp.advance(n, &events),
                 }
-                prop_assert!(finite_or_diverged(&lp), "non-finite state at t = {}", lp.sim.time());
+                prop_assert!(finite_and_not_diverged(&lp), "non-finite or diverged at t = {}: {:?}", lp.sim.time(), lp.sim.status());
                 // The state the API serves says whether the model has fallen.
                 let snap = lp.snapshot();
                 prop_assert_eq!(snap.state.fallen, lp.sim.fallen());

@@ -1,7 +1,7 @@
 //! Closed-loop tests of the whole model on the rig. Short runs only; the 30 s acceptance
 //! runs over the Psi range are `#[ignore]`d (run them with `cargo test -- --ignored`).
 use felis_sim::experiment::{self, Protocol};
-use felis_sim::{Leg, Observation, ParamSet, Simulation, Status};
+use felis_sim::{FallReason, Leg, Observation, ParamSet, Simulation, Status};
 
 fn tuned() -> ParamSet {
     ParamSet::named("tuned").unwrap()
@@ -89,49 +89,133 @@ fn bad_inputs_are_refused_and_change_nothing() {
     assert!(!sim.fallen());
 }
 
+/// Every number of the observation is finite (serde_json writes a NaN as null, and an
+/// observation has no optional field).
+fn all_finite(o: &Observation) -> bool {
+    fn walk(v: &serde_json::Value) -> bool {
+        match v {
+            serde_json::Value::Null => false,
+            serde_json::Value::Array(a) => a.iter().all(walk),
+            serde_json::Value::Object(m) => m.values().all(walk),
+            _ => true,
+        }
+    }
+    walk(&serde_json::to_value(o).unwrap())
+}
+
+/// One accepted input at a point of the gait, on a walking model.
+#[derive(Debug, Clone, Copy)]
+enum Hit {
+    Impulse(&'static str, [f64; 2]),
+    Force(&'static str, [f64; 2], f64),
+    /// Psi jumps between 0 and 1 every `period` s, five times.
+    PsiJumps(f64),
+}
+
+/// The run after `hit` at `at` s: it stays finite at every step and ends walking, stalled
+/// or fallen for a mechanical reason, never diverged. The error says how it failed.
+fn survives(set: &str, hit: Hit, at: f64) -> Result<Status, String> {
+    let mut sim = Simulation::new(ParamSet::named(set).unwrap()).unwrap();
+    sim.set_psi(0.25).unwrap();
+    sim.run_until(0.05);
+    sim.first_step(Leg::Left);
+    sim.run_until(at);
+    let end = at + 1.5;
+    match hit {
+        Hit::Impulse(body, j) => sim.impulse(body, j).unwrap(),
+        Hit::Force(body, f, d) => sim.force(body, f, d).unwrap(),
+        Hit::PsiJumps(_) => {}
+    }
+    let mut k = 0;
+    while sim.time() < end - 0.5 * sim.dt() && !sim.fallen() {
+        if let Hit::PsiJumps(period) = hit {
+            if k < 5 && sim.time() >= at + k as f64 * period {
+                sim.set_psi(if k % 2 == 0 { 1.0 } else { 0.0 }).unwrap();
+                k += 1;
+            }
+        }
+        sim.step();
+        // Every 10 ms (the fall check looks at the body's state at every step).
+        if (sim.step_count().is_multiple_of(20) || sim.fallen()) && !all_finite(&sim.observe()) {
+            return Err(format!("non-finite state at t = {}", sim.time()));
+        }
+    }
+    if !all_finite(&sim.observe()) {
+        return Err(format!("non-finite state at t = {}", sim.time()));
+    }
+    match sim.status() {
+        Status::Fallen {
+            reason: FallReason::Diverged,
+            t,
+        } => Err(format!("diverged at t = {t}")),
+        s => Ok(s),
+    }
+}
+
 #[test]
-fn strongest_accepted_push_at_any_phase_never_gives_nan() {
-    // The largest impulse the API accepts (each component at the limit, and along the
-    // axes), on the pelvis and on a foot, at four points of a step cycle: the run either
-    // goes on with a finite state or reports a fall; a new simulation walks again.
-    use felis_sim::sim::limits::MAX_IMPULSE;
+fn accepted_inputs_never_diverge() {
+    // The largest inputs the API accepts, at many points of a step cycle, on the default
+    // set and on `tuned`: impulses and forces with each component at its limit (or 0) on
+    // every body, and Psi jumping between its bounds. No run may go non-finite or end
+    // `diverged`: a divergence is a bug of the model, not an outcome.
+    use felis_sim::sim::limits::{MAX_FORCE, MAX_IMPULSE};
+    use felis_sim::sim::BODY_NAMES;
     use rayon::prelude::*;
-    let m = MAX_IMPULSE;
-    let pushes = [
-        ("pelvis", [m, m]),
-        ("pelvis", [-m, -m]),
-        ("pelvis", [-m, m]),
-        ("pelvis", [0.0, -m]),
-        ("left/foot", [m, -m]),
-    ];
-    let cases: Vec<_> = pushes
+    let corners: Vec<[f64; 2]> = [-1.0, 0.0, 1.0]
         .iter()
-        .flat_map(|&p| (0..4).map(move |k| (p, 2.0 + 0.15 * k as f64)))
+        .flat_map(|&x| [-1.0, 0.0, 1.0].map(|y| [x, y]))
+        .filter(|v| *v != [0.0, 0.0])
         .collect();
-    let outcomes: Vec<bool> = cases
+    let mut cases = Vec::new();
+    for set in [felis_sim::params::DEFAULT_SET, "tuned"] {
+        for &body in &BODY_NAMES {
+            for &[x, y] in &corners {
+                for k in 0..4 {
+                    let at = 2.0 + 0.17 * k as f64;
+                    cases.push((
+                        set,
+                        Hit::Impulse(body, [x * MAX_IMPULSE, y * MAX_IMPULSE]),
+                        at,
+                    ));
+                }
+                cases.push((
+                    set,
+                    Hit::Force(body, [x * MAX_FORCE, y * MAX_FORCE], 1.0),
+                    2.1,
+                ));
+            }
+        }
+        for period in [0.05, 0.2, 0.45] {
+            cases.push((set, Hit::PsiJumps(period), 2.0));
+        }
+    }
+    let outcomes: Vec<_> = cases
         .par_iter()
-        .map(|&((body, j), at)| {
-            let mut sim = Simulation::new(tuned()).unwrap();
-            sim.set_psi(0.25).unwrap();
-            sim.run_until(0.05);
-            sim.first_step(Leg::Left);
-            sim.run_until(at);
-            sim.impulse(body, j).unwrap();
-            sim.run_until(at + 1.5);
-            let o = sim.observe();
-            let json = serde_json::to_value(&o).unwrap().to_string();
-            assert!(
-                !json.contains("null") || sim.fallen(),
-                "{body} {j:?} at {at} s: non-finite state without a fall"
-            );
-            assert!(o.neurons.iter().all(|v| v.is_finite()));
-            sim.fallen()
+        .map(|&(set, hit, at)| (set, hit, at, survives(set, hit, at)))
+        .collect();
+    let bad: Vec<String> = outcomes
+        .iter()
+        .filter_map(|(set, hit, at, r)| {
+            r.as_ref()
+                .err()
+                .map(|e| format!("{set} {hit:?} at {at} s: {e}"))
         })
         .collect();
-    let falls = outcomes.iter().filter(|f| **f).count();
+    let falls = outcomes
+        .iter()
+        .filter(|o| matches!(o.3, Ok(Status::Fallen { .. })))
+        .count();
     eprintln!(
-        "{falls} of {} strongest pushes made the model fall",
-        cases.len()
+        "{} runs: {falls} fell or stalled, {} broke",
+        cases.len(),
+        bad.len()
+    );
+    assert!(
+        bad.is_empty(),
+        "{} of {} runs broke:\n{}",
+        bad.len(),
+        cases.len(),
+        bad.join("\n")
     );
     // After any of them, a reset (a new simulation from the same set) walks.
     let mut sim = Simulation::new(tuned()).unwrap();
