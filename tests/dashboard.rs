@@ -56,6 +56,145 @@ async fn text(c: &Client, css: &str) -> String {
         .to_string()
 }
 
+/// Pause the server and check that the page shows its state, then resume: the stick
+/// figure's hip, knees, ankles and toes where the state's points map to at the page's
+/// scale (centred between the support and the hip, ground 24 px above the bottom), the
+/// phases and synergies of the state, the gait table of `/api/metrics`.
+async fn shows_the_servers_state(c: &Client, server: &Server) {
+    server.ok("POST", "/api/pause", json!({}));
+    let s = server.get("/api/state");
+    let step = s["step"].as_u64().unwrap();
+    until("the page to draw the paused state", || async {
+        (js(c, "return drawnStep").await.as_u64() == Some(step)).then_some(())
+    })
+    .await;
+    let scale = js(c, "return scale").await.as_f64().unwrap();
+    let size = js(
+        c,
+        "const c = document.getElementById('figure'); return [c.width, c.height]",
+    )
+    .await;
+    let (w, h) = (size[0].as_f64().unwrap(), size[1].as_f64().unwrap());
+    let f = &s["figure"];
+    let xy = |p: &Value| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+    let cx = 0.5 * (xy(&f["support"]).0 + xy(&f["hip"]).0);
+    let ground = f["ground_y"].as_f64().unwrap();
+    let px = |p: &Value| {
+        let (x, y) = xy(p);
+        [w / 2.0 + (x - cx) * scale, h - 24.0 - (y - ground) * scale]
+    };
+    // (name, pixel, colours any of which must be within 3 px)
+    let rgb = |hex: u32| [(hex >> 16) as u8, (hex >> 8) as u8, hex as u8];
+    let (trunk, green) = (rgb(0x444444), rgb(0x2ca02c));
+    let mut probes = Vec::new();
+    for (leg, colour) in [("left", rgb(0x1f77b4)), ("right", rgb(0xd62728))] {
+        let p = &f["legs"][leg];
+        probes.push((format!("{leg} knee"), px(&p[1]), vec![colour]));
+        probes.push((format!("{leg} ankle"), px(&p[2]), vec![colour]));
+        // The toe's disc: filled green in contact, white (opaque) in the air.
+        let toe = if s["legs"][leg]["contact"] == true {
+            green
+        } else {
+            [255, 255, 255]
+        };
+        probes.push((format!("{leg} toe"), px(&p[3]), vec![toe]));
+    }
+    let hip = px(&f["hip"]);
+    probes.push(("hip".into(), hip, vec![trunk, rgb(0x1f77b4), rgb(0xd62728)]));
+    let points: Vec<[f64; 2]> = probes.iter().map(|p| p.1).collect();
+    // A control: 60 px above the hip there is no part of the figure.
+    let above = [hip[0], hip[1] - 60.0];
+    let near = js(
+        c,
+        &format!(
+            "const g = document.getElementById('figure').getContext('2d');
+             return {}.map(([x, y]) => Array.from(g.getImageData(Math.round(x) - 3, Math.round(y) - 3, 7, 7).data));",
+            json!([points, vec![above]].concat())
+        ),
+    )
+    .await;
+    let has = |data: &Value, colour: [u8; 3]| {
+        data.as_array().unwrap().chunks(4).any(|px| {
+            px[3].as_u64() == Some(255)
+                && (0..3).all(|i| (px[i].as_i64().unwrap() - colour[i] as i64).abs() <= 12)
+        })
+    };
+    for (i, (name, at, colours)) in probes.iter().enumerate() {
+        assert!(
+            colours.iter().any(|&col| has(&near[i], col)),
+            "step {step}: no {colours:?} within 3 px of the {name} at {at:?}"
+        );
+    }
+    let control = &near[probes.len()];
+    for col in [trunk, rgb(0x1f77b4), rgb(0xd62728)] {
+        assert!(!has(control, col), "the figure reaches 60 px above the hip");
+    }
+    for leg in ["left", "right"] {
+        let l = &s["legs"][leg];
+        assert_eq!(
+            text(c, &format!("#ls-{leg} .phase")).await,
+            l["phase"],
+            "{leg} phase"
+        );
+        let syn: Vec<&str> = l["synergies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
+        let want = if syn.is_empty() {
+            "–".to_string()
+        } else {
+            syn.join(" ")
+        };
+        assert_eq!(
+            text(c, &format!("#ls-{leg} .syn")).await,
+            want,
+            "{leg} synergies"
+        );
+    }
+    // The table refreshes every second: wait for the paused metrics, then each cell is
+    // the server's figure at the table's precision.
+    let m = server.get("/api/metrics");
+    let at = format!("at t = {:.1} s", m["t"].as_f64().unwrap());
+    until("the gait table of the paused metrics", || async {
+        text(c, "#m-summary").await.contains(&at).then_some(())
+    })
+    .await;
+    for leg in ["left", "right"] {
+        let sum = &m["legs"][leg];
+        assert!(sum["steps"].as_u64().unwrap() > 0, "{m}");
+        let row = text(c, &format!("#m-{leg}")).await;
+        let cells: Vec<&str> = row.split_whitespace().collect();
+        assert_eq!(cells.len(), 8, "{row}");
+        assert_eq!(cells[1], sum["steps"].to_string(), "{leg} steps");
+        for (cell, (key, factor, digits)) in cells[2..].iter().zip([
+            ("stance_s", 1.0, 3),
+            ("swing_s", 1.0, 3),
+            ("period_s", 1.0, 3),
+            ("duty", 1.0, 2),
+            ("aep_m", 100.0, 1),
+            ("pep_m", 100.0, 1),
+        ]) {
+            let want = sum[key].as_f64().unwrap() * factor;
+            let shown: f64 = cell.parse().unwrap();
+            assert!(
+                (shown - want).abs() <= 0.5 * 10f64.powi(-digits) + 1e-9,
+                "{leg} {key}: shown {cell}, server {want}"
+            );
+        }
+    }
+    let summary = text(c, "#m-summary").await;
+    let shown: f64 = summary
+        .strip_prefix("speed ")
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no speed in {summary:?}"));
+    let want = m["speed_m_s"].as_f64().unwrap();
+    assert!((shown - want).abs() <= 0.0005 + 1e-9, "{summary} vs {want}");
+    server.ok("POST", "/api/resume", json!({}));
+}
+
 /// Click the element the locator finds.
 async fn click(c: &Client, at: Locator<'_>) {
     c.find(at).await.unwrap().click().await.unwrap();
@@ -288,20 +427,13 @@ async fn dashboard_in_headless_chromium() {
     assert_eq!(listed["recordings"][0]["name"], "dash_walk", "{listed}");
     assert_eq!(listed["current"], Value::Null);
 
-    // The stick figure is being redrawn: its pixels change.
-    let grab = "return document.getElementById('figure').toDataURL()";
-    let a = js(&c, grab).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let b = js(&c, grab).await;
-    assert_ne!(a, b, "the canvas did not change in 300 ms");
+    // Paused twice, a few steps apart, the page shows the server's state: the figure
+    // drawn where the state puts the body, the phases, synergies and gait table equal.
+    for _ in 0..2 {
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        shows_the_servers_state(&c, &server).await;
+    }
 
-    // The gait table fills in, and the plots have data.
-    until("the gait table", || async {
-        let row = text(&c, "#m-left").await;
-        let cells: Vec<&str> = row.split_whitespace().collect();
-        (cells.len() == 8 && cells[1].parse::<u32>().is_ok_and(|n| n > 0)).then_some(())
-    })
-    .await;
     // Let the scrolling plots fill a few seconds before the picture.
     until("5 s of plotted data", || async {
         let span = js(

@@ -307,8 +307,10 @@ window.addEventListener("resize", () => {
 // ---------------------------------------------------------------- stick figure
 
 let scale = null; // px per m, fixed per connection so the figure does not breathe
+let drawnStep = null; // the step of the state on the canvas (the tests compare it)
 
 function drawFigure(s) {
+  drawnStep = s.step;
   const c = $("figure");
   const g = c.getContext("2d");
   const W = c.width;
