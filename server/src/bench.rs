@@ -9,6 +9,7 @@ use rayon::prelude::*;
 use serde_json::json;
 use std::io::{Read, Write};
 use std::net::SocketAddr;
+use std::os::unix::process::CommandExt;
 use std::time::{Duration, Instant};
 
 fn free_port() -> Result<u16> {
@@ -111,22 +112,10 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     let (w0, t0) = (Instant::now(), sim_t(&l));
     // Command latency meanwhile: an HTTP PUT /api/psi until its response (which comes
     // once the command has applied at a step boundary), one every 50 ms.
-    let body = format!("{{\"psi\": {psi}}}");
-    let request = format!(
-        "PUT /api/psi HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    );
+    let put = raw(addr, "PUT", "/api/psi", &format!(r#"{{"psi": {psi}}}"#));
     let mut lat = Vec::new();
     while w0.elapsed().as_secs_f64() < pace_s {
-        let c = Instant::now();
-        let mut conn = std::net::TcpStream::connect(addr)?;
-        conn.write_all(request.as_bytes())?;
-        let mut response = String::new();
-        conn.read_to_string(&mut response)?;
-        lat.push(c.elapsed().as_secs_f64() * 1e3);
-        if !response.starts_with("HTTP/1.1 200") {
-            bail!("PUT /api/psi failed: {response}");
-        }
+        lat.push(request(addr, &put)?);
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(&l) - t0);
@@ -162,39 +151,126 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     Ok(())
 }
 
-/// The server under load: `POLLERS` clients each polling `/api/state` at 10 Hz and
-/// `STREAMS` clients on `/api/stream` (`SLOW` of them reading 1 kB a second), for `secs`
-/// wall seconds at rate 1.
+/// One HTTP/1.1 request on a new loopback connection; its latency (ms), or an error if
+/// the answer is not 200.
+fn request(addr: SocketAddr, raw: &str) -> Result<f64> {
+    let c = Instant::now();
+    let mut conn = std::net::TcpStream::connect(addr)?;
+    conn.write_all(raw.as_bytes())?;
+    let mut response = Vec::new();
+    conn.read_to_end(&mut response)?;
+    if !response.starts_with(b"HTTP/1.1 200") {
+        bail!(
+            "{} failed: {}",
+            raw.lines().next().unwrap_or(""),
+            String::from_utf8_lossy(&response)
+        );
+    }
+    Ok(c.elapsed().as_secs_f64() * 1e3)
+}
+
+fn raw(addr: SocketAddr, method: &str, path: &str, body: &str) -> String {
+    format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+}
+
+/// A client sending the requests `next(i)` gives, one every 100 ms until `deadline`, on
+/// its own thread; its latencies.
+fn client_at_10_hz(
+    addr: SocketAddr,
+    deadline: Instant,
+    next: impl Fn(usize) -> String + Send + 'static,
+) -> std::thread::JoinHandle<Result<Vec<f64>>> {
+    std::thread::spawn(move || {
+        let mut lat = Vec::new();
+        while Instant::now() < deadline {
+            let ms = request(addr, &next(lat.len()))?;
+            lat.push(ms);
+            std::thread::sleep(
+                Duration::from_millis(100).saturating_sub(Duration::from_secs_f64(ms * 1e-3)),
+            );
+        }
+        Ok(lat)
+    })
+}
+
+fn latency_json(mut lat: Vec<f64>, wall: f64) -> serde_json::Value {
+    lat.sort_by(f64::total_cmp);
+    json!({"n": lat.len(), "requests_per_s": lat.len() as f64 / wall, "p50": percentile(&lat, 0.5), "p99": percentile(&lat, 0.99), "max": lat[lat.len() - 1]})
+}
+
+/// The server under load for `secs` wall seconds at rate 1: `POLLERS` clients each
+/// polling `/api/state` at 10 Hz; `WRITERS` clients changing Psi and pushing at 10 Hz;
+/// `STREAMS` clients on `/api/stream` (`SLOW` of them reading 1 kB a second, one never
+/// reading); a recording in progress and the live Rerun stream, with the Rerun CLI
+/// connected to it when it is on the PATH.
 pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
     const POLLERS: usize = 50;
+    const WRITERS: usize = 4;
     const STREAMS: usize = 10;
     const SLOW: usize = 2;
     let dir = std::env::temp_dir().join(format!("felis-load-{}", std::process::id()));
-    let (l, h) = start_loop(params, psi, live::Rate::Factor(1.0), None)?;
+    std::fs::create_dir_all(&dir)?;
+    let rerun_port = free_port()?;
+    let rerun = rerun_log::live(&rerun_log::LiveArgs {
+        port: rerun_port,
+        memory_mb: rerun_log::DEFAULT_RERUN_MEMORY_MB,
+        viewer_port: 0,
+    })?;
+    let (l, h) = live::spawn(live::Options {
+        params: params.clone(),
+        psi,
+        rate: live::Rate::Factor(1.0),
+        auto_start_s: Some(AUTO_START_S),
+        rerun: rerun.map(|l| l.rec),
+        record: Some(("load".into(), dir.join("load.rrd"))),
+        tracing: rerun_log::Tracing::default(),
+        min_free_bytes: 0,
+    })?;
     let (addr, rt) = serve_in_process(&l, &dir)?;
-    std::thread::sleep(Duration::from_millis(500));
+    // A viewer-side client of the Rerun stream, as a user's viewer would be.
+    let viewer = std::process::Command::new("rerun")
+        .args([
+            "--connect",
+            &format!("rerun+http://127.0.0.1:{rerun_port}/proxy"),
+        ])
+        .args(["--save", "/dev/null", "--port", &free_port()?.to_string()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .process_group(0)
+        .spawn()
+        .ok();
+    std::thread::sleep(Duration::from_millis(1500));
     let rss0 = rss_kb();
     let deadline = Instant::now() + Duration::from_secs_f64(secs);
     let get = format!("GET /api/state HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
     let pollers: Vec<_> = (0..POLLERS)
         .map(|_| {
             let get = get.clone();
-            std::thread::spawn(move || -> Result<Vec<f64>> {
-                let mut lat = Vec::new();
-                while Instant::now() < deadline {
-                    let c = Instant::now();
-                    let mut conn = std::net::TcpStream::connect(addr)?;
-                    conn.write_all(get.as_bytes())?;
-                    let mut response = Vec::new();
-                    conn.read_to_end(&mut response)?;
-                    if !response.starts_with(b"HTTP/1.1 200") {
-                        bail!("GET /api/state failed");
-                    }
-                    let d = c.elapsed();
-                    lat.push(d.as_secs_f64() * 1e3);
-                    std::thread::sleep(Duration::from_millis(100).saturating_sub(d));
-                }
-                Ok(lat)
+            client_at_10_hz(addr, deadline, move |_| get.clone())
+        })
+        .collect();
+    // Small enough to keep it walking: Psi within 0.02 of its value, 0.02 N s pushes.
+    let writers: Vec<_> = (0..WRITERS)
+        .map(|w| {
+            client_at_10_hz(addr, deadline, move |i| match (i + w) % 2 {
+                0 => raw(
+                    addr,
+                    "PUT",
+                    "/api/psi",
+                    &format!(
+                        r#"{{"psi": {}, "ramp_s": 0.2}}"#,
+                        psi + if i % 4 == 0 { 0.02 } else { -0.02 }
+                    ),
+                ),
+                _ => raw(
+                    addr,
+                    "POST",
+                    "/api/perturb",
+                    r#"{"body": "pelvis", "impulse": [0.02, 0.0]}"#,
+                ),
             })
         })
         .collect();
@@ -205,12 +281,17 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
                 conn.write_all(
                     format!("GET /api/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes(),
                 )?;
+                if i == 0 {
+                    // Never reads: holds its connection open to the end.
+                    std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                    return Ok(0);
+                }
                 conn.set_read_timeout(Some(Duration::from_secs(2)))?;
-                let mut buf = vec![0u8; if i < SLOW { 1024 } else { 64 * 1024 }];
+                let mut buf = vec![0u8; if i <= SLOW { 1024 } else { 64 * 1024 }];
                 let mut bytes = 0;
                 while Instant::now() < deadline {
                     bytes += conn.read(&mut buf)?;
-                    if i < SLOW {
+                    if i <= SLOW {
                         std::thread::sleep(Duration::from_secs(1));
                     }
                 }
@@ -225,27 +306,45 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
         rss_max = rss_max.max(rss_kb());
     }
     let (wall, sim) = (w0.elapsed().as_secs_f64(), l.snapshot.borrow().state.t - t0);
-    let mut lat: Vec<f64> = Vec::new();
-    for p in pollers {
-        lat.extend(p.join().expect("poller")?);
-    }
+    let fallen = l.snapshot.borrow().state.fallen;
+    let joined = |hs: Vec<std::thread::JoinHandle<Result<Vec<f64>>>>| -> Result<Vec<f64>> {
+        let mut all = Vec::new();
+        for h in hs {
+            all.extend(h.join().expect("client")?);
+        }
+        Ok(all)
+    };
+    let reads = joined(pollers)?;
+    let writes = joined(writers)?;
     let stream_bytes: Vec<usize> = streams
         .into_iter()
         .map(|s| s.join().expect("stream client").unwrap_or(0))
         .collect();
+    let recording_bytes = std::fs::metadata(dir.join("load.rrd")).map_or(0, |m| m.len());
     rt.shutdown_timeout(Duration::from_secs(1));
     l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
     drop(l);
     let _ = h.join();
-    lat.sort_by(f64::total_cmp);
-    let fast: Vec<usize> = stream_bytes[SLOW..].to_vec();
+    let viewer_connected = viewer.is_some();
+    if let Some(v) = viewer {
+        // Its whole group: the pip `rerun` is a wrapper around the viewer binary.
+        let _ = std::process::Command::new("kill")
+            .args(["--", &format!("-{}", v.id())])
+            .status();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let fast: Vec<usize> = stream_bytes[SLOW + 1..].to_vec();
     println!(
         "{}",
         serde_json::json!({
-            "bench": format!("{POLLERS} clients polling GET /api/state at 10 Hz each (new connection per request), {STREAMS} SSE clients on /api/stream ({SLOW} reading 1 kB/s), rate 1, no logging"),
+            "bench": format!("rate 1; {POLLERS} clients polling GET /api/state at 10 Hz each and {WRITERS} clients alternating PUT /api/psi and POST /api/perturb at 10 Hz each (a new connection per request), {STREAMS} SSE clients on /api/stream ({SLOW} reading 1 kB/s, 1 never reading), a recording in progress and the live Rerun stream"),
+            "rerun_viewer_connected": viewer_connected,
+            "fallen": fallen,
             "rate1": {"wall_s": wall, "sim_s": sim, "error_percent": 100.0 * (sim / wall - 1.0)},
-            "state_latency_ms": {"n": lat.len(), "requests_per_s": lat.len() as f64 / wall, "p50": percentile(&lat, 0.5), "p99": percentile(&lat, 0.99), "max": lat[lat.len() - 1]},
-            "stream_kb_per_s": {"fast_min": *fast.iter().min().unwrap_or(&0) as f64 / 1024.0 / wall, "slow": stream_bytes[..SLOW].iter().map(|b| *b as f64 / 1024.0 / wall).collect::<Vec<_>>()},
+            "state_latency_ms": latency_json(reads, wall),
+            "command_latency_ms": latency_json(writes, wall),
+            "stream_kb_per_s": {"fast_min": *fast.iter().min().unwrap_or(&0) as f64 / 1024.0 / wall, "slow": stream_bytes[1..=SLOW].iter().map(|b| *b as f64 / 1024.0 / wall).collect::<Vec<_>>()},
+            "recording_mb": recording_bytes as f64 / 1e6,
             "rss_kb": {"before": rss0, "max_during": rss_max, "after": rss_kb()},
         })
     );
