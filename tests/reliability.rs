@@ -318,3 +318,206 @@ fn api_fuzz_conforms_to_its_openapi_document() {
     // The server is still fine after the barrage.
     assert_eq!(srv.get("/healthz")["ok"], true);
 }
+
+/// A small tmpfs, mounted for one test and unmounted when it ends.
+struct Tmpfs(std::path::PathBuf);
+
+impl Tmpfs {
+    fn mount(tag: &str, size: &str) -> Self {
+        let dir = temp_dir(tag);
+        let out = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(&dir)
+            .output()
+            .expect("mount");
+        assert!(
+            out.status.success(),
+            "mounting a tmpfs needs root (CI runs as root): {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Tmpfs(dir)
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The event stream's `event` lines, read on a thread into a shared list.
+fn collect_events(base: &str) -> std::sync::Arc<std::sync::Mutex<Vec<serde_json::Value>>> {
+    use std::io::BufRead;
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let resp = ureq::get(&format!("{base}/api/stream")).call().unwrap();
+    let into = seen.clone();
+    std::thread::spawn(move || {
+        let mut event = false;
+        for line in std::io::BufReader::new(resp.into_reader()).lines() {
+            let Ok(line) = line else { return };
+            if let Some(data) = line.strip_prefix("data: ").filter(|_| event) {
+                if let Ok(v) = serde_json::from_str(data) {
+                    into.lock().unwrap().push(v);
+                }
+            }
+            event = line == "event: event" || (event && !line.is_empty());
+        }
+    });
+    seen
+}
+
+#[test]
+fn a_filling_disk_stops_the_recording_whole_and_the_loop_goes_on() {
+    // 20 MB of disk; a recording needs 8 MB free to start and stops below 4 MB.
+    let disk = Tmpfs::mount("tmpfs", "20m");
+    let srv = Server::start(&[
+        "--rate",
+        "max",
+        "--rerun-port",
+        "0",
+        "--min-free-mb",
+        "8",
+        "--recordings-dir",
+        disk.0.to_str().unwrap(),
+    ]);
+    let events = collect_events(&srv.base);
+    srv.ok("POST", "/api/recordings", json!({"name": "fill"}));
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    let s = loop {
+        let s = srv.get("/api/state");
+        if !s["recording_stopped"].is_null() {
+            break s;
+        }
+        assert!(std::time::Instant::now() < deadline, "still recording: {s}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let stopped = &s["recording_stopped"];
+    assert_eq!(stopped["name"], "fill");
+    assert!(
+        stopped["reason"].as_str().unwrap().contains("nearly full"),
+        "{stopped}"
+    );
+    assert!(s["recording"].is_null(), "{s}");
+    // The loop goes on, and the stream told its clients.
+    srv.wait_sim(s["t"].as_f64().unwrap() + 2.0);
+    std::thread::sleep(Duration::from_millis(300));
+    let seen = events.lock().unwrap().clone();
+    assert!(
+        seen.iter()
+            .any(|e| e["kind"] == "recording_stopped" && e["name"] == "fill"),
+        "no recording_stopped among {} events",
+        seen.len()
+    );
+    // The file holds what was recorded, whole, and it is in the list.
+    let path = disk.0.join("fill.rrd");
+    let bytes = std::fs::metadata(&path).unwrap().len();
+    assert!(bytes > 8 << 20, "{bytes} bytes");
+    verify(&path);
+    assert_eq!(srv.get("/api/recordings")["recordings"][0]["name"], "fill");
+    // With too little space left, a new one is refused up front.
+    let (code, v) = srv.call("POST", "/api/recordings", Some(r#"{"name": "more"}"#));
+    assert_eq!(code, 507, "{v}");
+}
+
+#[test]
+fn sigkill_while_recording_loses_at_most_the_flush_interval() {
+    use rerun::dataframe::{
+        ChunkStoreConfig, EntityPath, QueryEngine, QueryExpression, StoreKind, ViewContentsSelector,
+    };
+    let dir = temp_dir("sigkill");
+    let mut srv = Server::start(&[
+        "--rerun-port",
+        "0",
+        "--recordings-dir",
+        dir.to_str().unwrap(),
+    ]);
+    srv.wait_sim(1.0);
+    srv.ok("POST", "/api/recordings", json!({"name": "killed"}));
+    let t0 = srv.get("/api/state")["t"].as_f64().unwrap();
+    let t_kill = srv.wait_sim(t0 + 5.0)["t"].as_f64().unwrap();
+    srv.child.kill().unwrap();
+    srv.child.wait().unwrap();
+    // What the file holds: the traces at 200 Hz of simulated time (rate 1).
+    let path = dir.join("killed.rrd");
+    let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, &path).unwrap();
+    let (_, engine) = engines
+        .iter()
+        .find(|(id, _)| id.kind() == StoreKind::Recording)
+        .expect("a recording store");
+    let mut contents = std::collections::BTreeMap::new();
+    contents.insert(
+        EntityPath::parse_forgiving("/left/muscles/activation"),
+        None,
+    );
+    let rows = engine
+        .query(QueryExpression {
+            view_contents: Some(ViewContentsSelector(contents)),
+            filtered_index: Some("sim_time".into()),
+            ..Default::default()
+        })
+        .num_rows();
+    let lost = (t_kill - t0) - rows as f64 / 200.0;
+    eprintln!(
+        "SIGKILL after {:.2} s of recording: {rows} rows, {lost:.2} s lost",
+        t_kill - t0
+    );
+    assert!(
+        lost <= 1.5,
+        "lost {lost:.2} s, more than the flush interval (1 s) and the poll"
+    );
+    assert!(rows > 0);
+    // The Rerun CLI's own check loads and interprets what is there; only the footer (the
+    // index written on close) is missing.
+    let (ok, text) = rerun_cli(&[
+        "rrd",
+        "verify",
+        "--check-footers",
+        "false",
+        path.to_str().unwrap(),
+    ]);
+    assert!(ok && text.contains("1 file verified"), "{text}");
+    let (_, text) = rerun_cli(&["rrd", "verify", path.to_str().unwrap()]);
+    assert!(text.contains("Missing RRD footer"), "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_stream_client_that_never_reads_holds_nothing_up() {
+    let srv = Server::start(&["--rerun-port", "0"]);
+    let addr = srv.base.strip_prefix("http://").unwrap().to_string();
+    // Five clients that ask for the stream and never read a byte of it.
+    let _idle: Vec<std::net::TcpStream> = (0..5)
+        .map(|_| {
+            let mut c = std::net::TcpStream::connect(&addr).unwrap();
+            std::io::Write::write_all(
+                &mut c,
+                format!("GET /api/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes(),
+            )
+            .unwrap();
+            c
+        })
+        .collect();
+    let (w0, t0) = (
+        std::time::Instant::now(),
+        srv.get("/api/state")["t"].as_f64().unwrap(),
+    );
+    let mut worst = Duration::ZERO;
+    while w0.elapsed() < Duration::from_secs(8) {
+        let c = std::time::Instant::now();
+        srv.get("/api/state");
+        worst = worst.max(c.elapsed());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let sim = srv.get("/api/state")["t"].as_f64().unwrap() - t0;
+    let wall = w0.elapsed().as_secs_f64();
+    // Paced to wall time within 2 % (a debug build on a busy machine), requests answered.
+    assert!(
+        (sim / wall - 1.0).abs() < 0.02,
+        "{sim:.3} s simulated in {wall:.3} s"
+    );
+    assert!(
+        worst < Duration::from_millis(500),
+        "a state request took {worst:?}"
+    );
+}

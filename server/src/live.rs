@@ -138,7 +138,44 @@ pub struct State {
     pub figure: Figure,
     /// The last perturbation applied since the start or the last reset.
     pub perturbation: Option<Perturbation>,
+    /// The last recording the server stopped by itself (not a client), and why; cleared
+    /// when a recording starts.
+    pub recording_stopped: Option<RecordingStopped>,
 }
+
+/// A recording the server stopped by itself: the file holds everything up to `t`.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct RecordingStopped {
+    pub name: String,
+    pub reason: String,
+    /// Simulated time and step of the last data in the file.
+    pub t: f64,
+    pub step: u64,
+}
+
+/// What the event stream carries: the simulation's events and the server's own.
+#[derive(Debug, Clone, Serialize)]
+#[serde(untagged)]
+pub enum LiveEvent {
+    Sim(Event),
+    Server(ServerEvent),
+}
+
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ServerEvent {
+    RecordingStopped(RecordingStopped),
+}
+
+/// A recording stops once its folder has less free space than this share of the space
+/// needed to start one (`--min-free-mb`), so the file is closed whole before the disk
+/// fills.
+const STOP_RECORDING_FREE_SHARE: u64 = 2;
+/// A live recording's data reaches its file at least this often (wall time): what a
+/// SIGKILL can lose.
+pub const RECORDING_FLUSH_EVERY: Duration = Duration::from_secs(1);
+/// How often (wall time) the loop checks the recording's free space.
+const STORAGE_CHECK_EVERY: Duration = Duration::from_millis(250);
 
 /// The stick figure as the dashboard's canvas draws it (m, world: x forward, y up), the
 /// same points the Rerun logger draws.
@@ -291,8 +328,8 @@ pub struct Live {
     pub stop: Arc<std::sync::atomic::AtomicBool>,
     commands: mpsc::Sender<(Command, oneshot::Sender<Reply>)>,
     pub snapshot: watch::Receiver<Arc<Snapshot>>,
-    /// Subscribe for gait and fall events.
-    pub events: broadcast::Sender<Event>,
+    /// Subscribe for gait, fall and server events.
+    pub events: broadcast::Sender<LiveEvent>,
 }
 
 impl Live {
@@ -350,14 +387,9 @@ fn leg_state(o: &felis_sim::Observation, l: usize) -> LegState {
     }
 }
 
-fn snapshot(
-    sim: &Simulation,
-    rate: Rate,
-    paused: bool,
-    recording: Option<String>,
-    perturbation: Option<Perturbation>,
-    session: Session,
-) -> Snapshot {
+/// What the loop publishes: its state, metrics and session.
+fn snapshot(lp: &Loop) -> Snapshot {
+    let sim = &lp.sim;
     let o = sim.observe();
     let g = sim.gait();
     let f = experiment::figures(sim, METRICS_SINCE_S.min(sim.time()), sim.time());
@@ -369,9 +401,9 @@ fn snapshot(
         t: o.t,
         step: o.step,
         psi: o.psi,
-        rate,
-        paused,
-        recording,
+        rate: lp.rate,
+        paused: lp.paused,
+        recording: lp.recording(),
         fallen: sim.fallen(),
         status: o.status,
         support_x: o.support.x,
@@ -390,14 +422,15 @@ fn snapshot(
             },
             ground_y: 0.0,
         },
-        perturbation,
+        perturbation: lp.perturbation.clone(),
+        recording_stopped: lp.recording_stopped.clone(),
     };
     Snapshot {
         state_json: serde_json::to_string(&state)
             .expect("a state serialises")
             .into(),
         state,
-        session,
+        session: lp.session.clone(),
         metrics: Metrics {
             t: o.t,
             since_s: METRICS_SINCE_S,
@@ -445,6 +478,8 @@ impl Loop {
             anchor: (Instant::now(), 0.0),
             min_free_bytes: opts.min_free_bytes,
             perturbation: None,
+            recording_stopped: None,
+            storage_checked: Instant::now(),
         })
     }
 }
@@ -495,7 +530,12 @@ fn recording_about(name: &str) -> About {
 }
 
 /// An open recording: its name and its logger.
-type Recording = (String, Logger);
+/// A recording in progress.
+struct Recording {
+    name: String,
+    path: std::path::PathBuf,
+    logger: Logger,
+}
 
 fn open_recording(
     name: &str,
@@ -525,9 +565,18 @@ fn open_recording(
     }
     // Probe writability first: rerun's file sink reports I/O errors only on its own thread.
     std::fs::File::create(path).map_err(|e| fail(&e))?;
-    let rec = rerun_log::file_stream(path, &format!("felis-live-{name}")).map_err(|e| fail(&e))?;
+    let rec = rerun_log::file_stream(
+        path,
+        &format!("felis-live-{name}"),
+        Some(RECORDING_FLUSH_EVERY),
+    )
+    .map_err(|e| fail(&e))?;
     let logger = Logger::new(rec, sim, tracing, &recording_about(name)).map_err(|e| fail(&e))?;
-    Ok((name.to_string(), logger))
+    Ok(Recording {
+        name: name.to_string(),
+        path: path.to_path_buf(),
+        logger,
+    })
 }
 
 /// Bytes available to this user on the file system holding `dir`.
@@ -566,6 +615,9 @@ struct Loop {
     anchor: (Instant, f64),
     min_free_bytes: u64,
     perturbation: Option<Perturbation>,
+    recording_stopped: Option<RecordingStopped>,
+    /// When the recording's free space was last checked.
+    storage_checked: Instant,
 }
 
 impl Loop {
@@ -599,8 +651,8 @@ impl Loop {
                 if let Some(l) = &mut self.live_log {
                     l.restart(&self.sim, &live_about());
                 }
-                if let Some((name, l)) = &mut self.file_log {
-                    l.restart(&self.sim, &recording_about(name));
+                if let Some(r) = &mut self.file_log {
+                    r.logger.restart(&self.sim, &recording_about(&r.name));
                 }
                 self.evoked = false;
                 self.perturbation = None;
@@ -611,9 +663,10 @@ impl Loop {
                 self.reanchor();
             }
             Command::StartRecording { name, path } => {
-                if let Some((current, _)) = &self.file_log {
+                if let Some(current) = &self.file_log {
                     return Err(CommandError::Conflict(format!(
-                        "already recording `{current}`; stop it first"
+                        "already recording `{}`; stop it first",
+                        current.name
                     )));
                 }
                 self.file_log = Some(open_recording(
@@ -623,9 +676,10 @@ impl Loop {
                     self.tracing,
                     self.min_free_bytes,
                 )?);
+                self.recording_stopped = None;
             }
             Command::StopRecording => {
-                let Some((_, logger)) = self.file_log.take() else {
+                let Some(Recording { logger, .. }) = self.file_log.take() else {
                     return Err(CommandError::Conflict("no recording in progress".into()));
                 };
                 // Flushed, then closed (footer written) when the stream drops.
@@ -661,21 +715,14 @@ impl Loop {
         for logger in self
             .live_log
             .iter_mut()
-            .chain(self.file_log.iter_mut().map(|(_, l)| l))
+            .chain(self.file_log.iter_mut().map(|r| &mut r.logger))
         {
             f(logger, sim);
         }
     }
 
     fn snapshot(&self) -> Snapshot {
-        snapshot(
-            &self.sim,
-            self.rate,
-            self.paused,
-            self.recording(),
-            self.perturbation.clone(),
-            self.session.clone(),
-        )
+        snapshot(self)
     }
 
     /// Publish the current snapshot; false once nobody can read it any more.
@@ -684,7 +731,7 @@ impl Loop {
     }
 
     /// Step `n` times: the automatic first step when due, events out, loggers fed.
-    fn advance(&mut self, n: u64, events: &broadcast::Sender<Event>) {
+    fn advance(&mut self, n: u64, events: &broadcast::Sender<LiveEvent>) {
         for _ in 0..n {
             if let Some(at) = self.auto_start_s {
                 if !self.evoked && self.sim.time() >= at {
@@ -700,7 +747,7 @@ impl Loop {
             let evs = self.sim.step();
             for e in evs {
                 // No subscribers is fine.
-                let _ = events.send(*e);
+                let _ = events.send(LiveEvent::Sim(*e));
             }
             if self.live_log.is_some() || self.file_log.is_some() {
                 let evs = evs.to_vec();
@@ -709,8 +756,47 @@ impl Loop {
         }
     }
 
+    /// Stop the recording if its folder runs short of space (see
+    /// [`STOP_RECORDING_FREE_SHARE`]); true if it did.
+    fn guard_storage(&mut self, events: &broadcast::Sender<LiveEvent>) -> bool {
+        if self.file_log.is_none() || self.storage_checked.elapsed() < STORAGE_CHECK_EVERY {
+            return false;
+        }
+        self.storage_checked = Instant::now();
+        let Some(dir) = self.file_log.as_ref().and_then(|r| r.path.parent()) else {
+            return false;
+        };
+        let reserve = self.min_free_bytes / STOP_RECORDING_FREE_SHARE;
+        let reason = match free_bytes(dir) {
+            Ok(free) if free >= reserve => return false,
+            Ok(free) => format!(
+                "the recordings folder is nearly full ({} kB free, the reserve is {} kB)",
+                free >> 10,
+                reserve >> 10
+            ),
+            Err(e) => format!("the recordings folder cannot be read: {e}"),
+        };
+        let Some(Recording { name, logger, .. }) = self.file_log.take() else {
+            return false;
+        };
+        // Flushed, then closed (footer written) when the stream drops.
+        logger.flush();
+        drop(logger);
+        let stopped = RecordingStopped {
+            name,
+            reason,
+            t: self.sim.time(),
+            step: self.sim.step_count(),
+        };
+        let _ = events.send(LiveEvent::Server(ServerEvent::RecordingStopped(
+            stopped.clone(),
+        )));
+        self.recording_stopped = Some(stopped);
+        true
+    }
+
     fn recording(&self) -> Option<String> {
-        self.file_log.as_ref().map(|(n, _)| n.clone())
+        self.file_log.as_ref().map(|r| r.name.clone())
     }
 
     fn reanchor(&mut self) {
@@ -740,7 +826,7 @@ impl Loop {
 struct Channels {
     commands: mpsc::Receiver<(Command, oneshot::Sender<Reply>)>,
     snapshots: watch::Sender<Arc<Snapshot>>,
-    events: broadcast::Sender<Event>,
+    events: broadcast::Sender<LiveEvent>,
     stop: Arc<std::sync::atomic::AtomicBool>,
 }
 
@@ -756,7 +842,7 @@ fn run(mut lp: Loop, ch: Channels) {
     let mut unpublished = false;
     loop {
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            if let Some((_, logger)) = lp.file_log.take() {
+            if let Some(Recording { logger, .. }) = lp.file_log.take() {
                 logger.flush();
             }
             return;
@@ -782,6 +868,9 @@ fn run(mut lp: Loop, ch: Channels) {
         }
         let n = lp.due();
         lp.advance(n, &events);
+        if lp.guard_storage(&events) && !lp.publish(&snapshots) {
+            return;
+        }
         // Commands published already; otherwise only new steps change the state. Steps
         // left unpublished are published once due even if no more follow (after a fall the
         // loop stops stepping, and the fallen state must still reach the clients).

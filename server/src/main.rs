@@ -424,7 +424,7 @@ fn record(a: RecordArgs) -> Result<()> {
     }
     // Same inputs, same recording id: two identical runs give identical files.
     let id = format!("felis-{}-{p:?}-{dt:?}", params.name);
-    let rec = rerun_log::file_stream(&a.out, &id)
+    let rec = rerun_log::file_stream(&a.out, &id, None)
         .with_context(|| format!("opening {}", a.out.display()))?;
     let probe = felis_sim::Simulation::new(params.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
     // Named by its inputs, not by its file: the same inputs give the same recording.

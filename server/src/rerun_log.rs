@@ -611,15 +611,18 @@ pub fn layout() -> Pane {
     .with_shares(&[0.42, 0.4, 0.18])
 }
 
-/// A recording stream that writes an `.rrd` file. Two runs with the same inputs hold the
-/// same data: the recording id comes from `id`, and chunks are cut by row count only
-/// (never by wall-clock ticks), so `rerun rrd compare` finds them equal.
+/// A recording stream that writes an `.rrd` file, its recording id from `id`. Without
+/// `flush_every`, chunks are cut by row count only (never by wall-clock ticks), so two
+/// runs with the same inputs give files `rerun rrd compare` finds equal (`felis record`);
+/// with it, data also reaches the file at least that often (wall time), which bounds what
+/// a killed process loses (the live server's recordings).
 pub fn file_stream(
     path: &std::path::Path,
     id: &str,
+    flush_every: Option<std::time::Duration>,
 ) -> rerun::RecordingStreamResult<RecordingStream> {
     let batching = rerun::log::ChunkBatcherConfig {
-        flush_tick: std::time::Duration::MAX,
+        flush_tick: flush_every.unwrap_or(std::time::Duration::MAX),
         flush_num_bytes: u64::MAX,
         flush_num_rows: 1024,
         ..rerun::log::ChunkBatcherConfig::DEFAULT
