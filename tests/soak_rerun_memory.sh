@@ -1,24 +1,51 @@
 #!/usr/bin/env bash
-# Resident memory of the live Rerun stream over time (README, "Memory of the live stream"):
-# two `felis serve` at rate 1 side by side, A with a client connected to its stream (the
-# Rerun CLI saving it to /dev/null), B without; a sample every 30 s to stdout.
-#   bash tests/soak_rerun_memory.sh [SECONDS] [FELIS]   (default 3600, target/release/felis)
+# The live server over time (README, "Memory of the live stream" and "Reliability
+# figures"): two `felis serve` at rate 1 side by side. A has clients: the Rerun CLI saving
+# its gRPC stream to /dev/null, two SSE clients on /api/stream, and a writer changing Psi
+# and pushing the pelvis lightly once a second (so its session log grows). B has none.
+# A sample every 30 s to stdout; at the end, each server's pacing over the whole run.
+#   bash tests/soak_rerun_memory.sh [SECONDS] [FELIS] [PORT_BASE]
+#   (defaults 3600, target/release/felis, 18100: HTTP on BASE+1 and BASE+2, Rerun +1001, +1002)
 set -euo pipefail
 duration=${1:-3600}
 felis=${2:-target/release/felis}
+base=${3:-18100}
+ha=$((base + 1)) hb=$((base + 2)) ra=$((base + 1001)) rb=$((base + 1002)) rv=$((base + 1099))
 export PATH="$(python3 -c 'import sysconfig; print(sysconfig.get_path("scripts"))'):$PATH"
-"$felis" serve --bind 127.0.0.1:18101 --rerun-port 19101 --viewer-port 0 >/dev/null 2>&1 &
+"$felis" serve --bind 127.0.0.1:$ha --rerun-port $ra --viewer-port 0 >/dev/null 2>&1 &
 a=$!
-"$felis" serve --bind 127.0.0.1:18102 --rerun-port 19102 --viewer-port 0 >/dev/null 2>&1 &
+"$felis" serve --bind 127.0.0.1:$hb --rerun-port $rb --viewer-port 0 >/dev/null 2>&1 &
 b=$!
 sleep 3
-rerun --connect rerun+http://127.0.0.1:19101/proxy --save /dev/null --port 19199 >/dev/null 2>&1 &
-c=$!
-trap 'kill -- -$$ 2>/dev/null || kill $a $b $c' EXIT
-simt() { curl -s -m 5 "127.0.0.1:$1/api/state" | python3 -c 'import json,sys; print(json.load(sys.stdin)["t"])'; }
-start=$(date +%s)
-echo "wall_s rss_a_kb rss_b_kb simt_a simt_b"
-while [ $(($(date +%s) - start)) -lt "$duration" ]; do
-  echo "$(($(date +%s) - start)) $(ps -o rss= -p $a) $(ps -o rss= -p $b) $(simt 18101) $(simt 18102)"
+rerun --connect rerun+http://127.0.0.1:$ra/proxy --save /dev/null --port $rv >/dev/null 2>&1 &
+curl -sN 127.0.0.1:$ha/api/stream >/dev/null 2>&1 &
+curl -sN 127.0.0.1:$ha/api/stream >/dev/null 2>&1 &
+(
+  i=0
+  while true; do
+    psi=$([ $((i % 2)) = 0 ] && echo 0.27 || echo 0.23)
+    curl -s -m 5 -X PUT 127.0.0.1:$ha/api/psi -d "{\"psi\": $psi, \"ramp_s\": 0.5}" >/dev/null || true
+    curl -s -m 5 -X POST 127.0.0.1:$ha/api/perturb -d '{"body": "pelvis", "impulse": [0.02, 0]}' >/dev/null || true
+    i=$((i + 1))
+    sleep 1
+  done
+) &
+trap 'kill -- -$$ 2>/dev/null || kill $a $b' EXIT
+simt() { curl -s -m 5 "127.0.0.1:$1/api/state" | python3 -c 'import json,sys; s=json.load(sys.stdin); print(s["t"], s["fallen"])'; }
+start=$(date +%s.%N)
+read -r a0 _ <<<"$(simt $ha)"
+read -r b0 _ <<<"$(simt $hb)"
+echo "wall_s rss_a_kb rss_b_kb simt_a fallen_a simt_b fallen_b"
+while true; do
+  now=$(date +%s.%N)
+  wall=$(python3 -c "print(round($now - $start, 3))")
+  echo "$wall $(ps -o rss= -p $a) $(ps -o rss= -p $b) $(simt $ha) $(simt $hb)"
+  python3 -c "import sys; sys.exit(0 if $wall < $duration else 1)" || break
   sleep 30
 done
+read -r a1 _ <<<"$(simt $ha)"
+read -r b1 _ <<<"$(simt $hb)"
+end=$(date +%s.%N)
+python3 -c "
+w = $end - $start
+print(f'pacing over {w:.1f} s: A {100 * (($a1 - $a0) / w - 1):+.4f} %, B {100 * (($b1 - $b0) / w - 1):+.4f} %')"
