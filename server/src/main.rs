@@ -282,9 +282,10 @@ struct BenchArgs {
     /// logging, and command latency.
     #[arg(long)]
     live: bool,
-    /// Benchmark the server under load instead: 50 clients polling /api/state at 10 Hz
-    /// each and 10 stream clients (2 of them reading slowly) for --duration wall seconds
-    /// at rate 1: pacing, latency, memory.
+    /// Benchmark the server under load instead, for --duration wall seconds at rate 1: 50
+    /// clients polling /api/state and 4 changing Psi and pushing, each at 10 Hz; 10 stream
+    /// clients (2 reading slowly, 1 never); a recording and the Rerun stream (the Rerun CLI
+    /// connected if on the PATH): pacing, latency, memory.
     #[arg(long, conflicts_with = "live")]
     load: bool,
     /// The convergence study instead: the gait figures at dt 0.25 / 0.5 / 1 ms by 1 / 2 /
