@@ -758,3 +758,152 @@ fn a_live_session_replays_from_its_command_log() {
     assert_eq!(s["inputs"].as_array().unwrap().len(), 1, "{s}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn traces_and_steps_as_tables_agree_with_the_run() {
+    use arrow_array::{Array, Float64Array, StringArray, UInt64Array};
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let dir = temp_dir("tables");
+    let (trace, steps, steps_csv) = (
+        dir.join("walk.parquet"),
+        dir.join("steps.parquet"),
+        dir.join("steps.csv"),
+    );
+    let run = felis_json(&[
+        "run",
+        "--psi",
+        "0.25",
+        "--duration",
+        "30",
+        "--json",
+        "--trace",
+        trace.to_str().unwrap(),
+        "--steps",
+        steps.to_str().unwrap(),
+    ]);
+    // A 30 s trace at 1 kHz: one row per simulated millisecond, every channel named,
+    // each with its unit in the field's metadata.
+    let read = |p: &std::path::Path| {
+        let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(p).unwrap()).unwrap();
+        let schema = b.schema().clone();
+        // One batch of every row.
+        let mut batches = b.with_batch_size(1 << 20).build().unwrap();
+        (schema, batches.next().unwrap().unwrap())
+    };
+    let (schema, t) = read(&trace);
+    assert!(
+        (29_999..=30_001).contains(&t.num_rows()),
+        "{} rows",
+        t.num_rows()
+    );
+    let unit = |name: &str| schema.field_with_name(name).unwrap().metadata()["unit"].clone();
+    assert_eq!(unit("t"), "s");
+    assert_eq!(unit("support_x"), "m");
+    assert_eq!(unit("left/muscles/force/VL"), "N");
+    assert_eq!(unit("right/joints/angle/knee"), "deg");
+    assert_eq!(unit("left/ground_force/normal"), "N");
+    assert_eq!(
+        schema.fields().len(),
+        5 + 2 * 45,
+        "{:?}",
+        schema.fields().iter().map(|f| f.name()).collect::<Vec<_>>()
+    );
+    let col = |name: &str| {
+        t.column_by_name(name)
+            .unwrap()
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .unwrap()
+            .clone()
+    };
+    let (time, x) = (col("t"), col("support_x"));
+    let steps_col = t
+        .column_by_name("step")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt64Array>()
+        .unwrap()
+        .clone();
+    assert_eq!(
+        steps_col.value(t.num_rows() - 1),
+        run["steps_simulated"].as_u64().unwrap()
+    );
+    // The run's speed from the trace's support positions over its window (5 s on).
+    let at = |ts: f64| {
+        (0..time.len())
+            .find(|&i| time.value(i) >= ts - 1e-9)
+            .unwrap()
+    };
+    let (i0, i1) = (at(5.0), time.len() - 1);
+    let speed = (x.value(i1) - x.value(i0)) / (time.value(i1) - time.value(i0));
+    let want = run["speed_m_s"].as_f64().unwrap();
+    assert!(
+        (speed - want).abs() < 1e-3 * want,
+        "trace {speed} vs run {want}"
+    );
+    // The steps table: the run's per-leg means over the steps in its window.
+    let (_, s) = read(&steps);
+    let leg = s
+        .column_by_name("leg")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<StringArray>()
+        .unwrap()
+        .clone();
+    let scol = |name: &str| {
+        s.column_by_name(name)
+            .unwrap()
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .unwrap()
+            .clone()
+    };
+    let (start, stance, period) = (scol("t_start"), scol("stance"), scol("period"));
+    for l in ["left", "right"] {
+        let within: Vec<usize> = (0..s.num_rows())
+            .filter(|&i| {
+                leg.value(i) == l
+                    && start.value(i) >= 5.0
+                    && start.value(i) + period.value(i) <= 30.0
+            })
+            .collect();
+        let summary = &run["legs"][l];
+        assert_eq!(
+            within.len() as u64,
+            summary["steps"].as_u64().unwrap(),
+            "{l}"
+        );
+        let mean = within.iter().map(|&i| stance.value(i)).sum::<f64>() / within.len() as f64;
+        let want = summary["stance_s"].as_f64().unwrap();
+        assert!((mean - want).abs() < 1e-12, "{l} stance {mean} vs {want}");
+    }
+    // The same steps as CSV, with a header of the column names.
+    let r = felis(&[
+        "run",
+        "--psi",
+        "0.25",
+        "--duration",
+        "30",
+        "--steps",
+        steps_csv.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = std::fs::read_to_string(&steps_csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "leg,t_start,stance,swing,period,duty,aep,pep,lift_delay,clearance,speed"
+    );
+    assert_eq!(lines.count(), s.num_rows());
+    // A file of another kind is refused, naming it.
+    let r = felis(&[
+        "run",
+        "--duration",
+        "1",
+        "--trace",
+        dir.join("x.txt").to_str().unwrap(),
+    ]);
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains(".csv or a .parquet"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

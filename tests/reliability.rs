@@ -462,9 +462,10 @@ fn sigkill_while_recording_loses_at_most_the_flush_interval() {
         "SIGKILL after {:.2} s of recording: {rows} rows, {lost:.2} s lost",
         t_kill - t0
     );
+    // The flush interval is 0.5 s; a loaded machine delays the writer thread a little.
     assert!(
         lost <= 1.5,
-        "lost {lost:.2} s, more than the flush interval (1 s) and the poll"
+        "lost {lost:.2} s, more than three flush intervals (0.5 s each)"
     );
     assert!(rows > 0);
     // The Rerun CLI's own check loads and interprets what is there; only the footer (the

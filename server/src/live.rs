@@ -173,7 +173,7 @@ pub enum ServerEvent {
 const STOP_RECORDING_FREE_SHARE: u64 = 2;
 /// A live recording's data reaches its file at least this often (wall time): what a
 /// SIGKILL can lose.
-pub const RECORDING_FLUSH_EVERY: Duration = Duration::from_secs(1);
+pub const RECORDING_FLUSH_EVERY: Duration = Duration::from_millis(500);
 /// How often (wall time) the loop checks the recording's free space.
 const STORAGE_CHECK_EVERY: Duration = Duration::from_millis(250);
 

@@ -5,11 +5,13 @@ mod accept;
 mod api;
 mod bench;
 mod blueprint;
+mod channels;
 mod cmaes;
 mod live;
 mod plot;
 mod report;
 mod rerun_log;
+mod table;
 mod tune;
 mod web;
 
@@ -38,7 +40,7 @@ enum Cmd {
     /// The live experiment server (HTTP/JSON API) with its default experiment.
     Serve(ServeArgs),
     /// One headless run; prints gait figures.
-    Run(RunArgs),
+    Run(RunCmd),
     /// A headless run recorded to a Rerun `.rrd` file, as fast as the machine allows.
     Record(RecordArgs),
     /// One run per Psi value, in parallel on all cores.
@@ -150,6 +152,32 @@ struct RunArgs {
     psi_ramp: f64,
     #[command(flatten)]
     common: Common,
+}
+
+#[derive(Args)]
+struct RunCmd {
+    #[command(flatten)]
+    run: RunArgs,
+    #[command(flatten)]
+    tables: TableArgs,
+}
+
+/// The run's data as tables (README, "Traces as tables").
+#[derive(Args)]
+struct TableArgs {
+    /// Write the run's time series to this file, .csv or .parquet: time, step, Psi, the
+    /// support, and per leg the synergies, NPG phase, muscles, joints, ground force, toe.
+    #[arg(long)]
+    trace: Option<std::path::PathBuf>,
+    /// Rows of --trace per simulated second.
+    #[arg(long, default_value_t = 1000.0)]
+    trace_hz: f64,
+    /// With --trace: every neuron's output too.
+    #[arg(long)]
+    trace_neurons: bool,
+    /// Write the run's steps to this file, .csv or .parquet: one row per step and leg.
+    #[arg(long)]
+    steps: Option<std::path::PathBuf>,
 }
 
 #[derive(Args)]
@@ -401,25 +429,74 @@ fn run_experiment(name: &str, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn record(a: RecordArgs) -> Result<()> {
-    let (params, p, dt) = match &a.run.experiment {
+/// The one run the arguments describe: its set, protocol and time step (an experiment
+/// must hold a single run).
+fn single_run(a: &RunArgs) -> Result<(ParamSet, Protocol, Option<f64>)> {
+    Ok(match &a.experiment {
         Some(name) => {
             let e = report::load(name)?;
             let mut runs = e.runs();
             if runs.len() != 1 {
                 bail!(
-                    "{name} is a sweep of {} runs: record one with --psi",
+                    "{name} is a sweep of {} runs: give one with --psi",
                     runs.len()
                 );
             }
             (experiment_params(&e.params)?, runs.remove(0), e.dt_s)
         }
         None => (
-            load_params(&a.run.common.params)?,
-            run_protocol(&a.run)?,
-            a.run.common.dt,
+            load_params(&a.common.params)?,
+            run_protocol(a)?,
+            a.common.dt,
         ),
-    };
+    })
+}
+
+/// `felis run --trace/--steps`: one run, its tables written beside the usual output.
+fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
+    if !(out.trace_hz.is_finite() && out.trace_hz > 0.0 && out.trace_hz <= 1e5) {
+        bail!("--trace-hz must be in (0, 100000]");
+    }
+    let (params, p, dt) = single_run(a)?;
+    let mut trace: Option<table::Trace> = None;
+    let (sim, t) = timed_run(params, dt, &p, |sim, _| {
+        if out.trace.is_some() {
+            trace
+                .get_or_insert_with(|| table::Trace::new(sim, out.trace_hz, out.trace_neurons))
+                .sample(sim)
+        }
+    })?;
+    if let (Some(path), Some(trace)) = (&out.trace, trace) {
+        let table = trace.into_table();
+        table.write(path)?;
+        eprintln!(
+            "felis: wrote {} rows of {} columns to {}",
+            table.rows(),
+            table.columns.len(),
+            path.display()
+        );
+    }
+    if let Some(path) = &out.steps {
+        let table = table::steps(&sim);
+        table.write(path)?;
+        eprintln!("felis: wrote {} steps to {}", table.rows(), path.display());
+    }
+    print_runs(&[t], a.common.json)
+}
+
+fn print_runs(t: &[Timed], json: bool) -> Result<()> {
+    if json {
+        for t in t {
+            println!("{}", serde_json::to_string_pretty(t)?);
+        }
+    } else {
+        print_table(t);
+    }
+    Ok(())
+}
+
+fn record(a: RecordArgs) -> Result<()> {
+    let (params, p, dt) = single_run(&a.run)?;
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -439,7 +516,7 @@ fn record(a: RecordArgs) -> Result<()> {
     };
     let mut logger = rerun_log::Logger::new(rec, &probe, a.tracing, &about)?;
     drop(probe);
-    let t = timed_run(params, dt, &p, |sim, events| logger.log(sim, events))?;
+    let (_, t) = timed_run(params, dt, &p, |sim, events| logger.log(sim, events))?;
     logger.flush();
     drop(logger);
     eprintln!(
@@ -460,17 +537,20 @@ fn timed_run(
     dt: Option<f64>,
     p: &Protocol,
     progress: impl FnMut(&felis_sim::Simulation, &[felis_sim::Event]),
-) -> Result<Timed> {
+) -> Result<(felis_sim::Simulation, Timed)> {
     let start = Instant::now();
-    let (_, report) =
+    let (sim, report) =
         experiment::run(params, dt, p, progress).map_err(|e| anyhow::anyhow!("{e}"))?;
     let wall_s = start.elapsed().as_secs_f64();
     let sim_s = report.steps_simulated as f64 * report.dt_s;
-    Ok(Timed {
-        realtime_factor: sim_s / wall_s.max(1e-9),
-        wall_s,
-        report,
-    })
+    Ok((
+        sim,
+        Timed {
+            realtime_factor: sim_s / wall_s.max(1e-9),
+            wall_s,
+            report,
+        },
+    ))
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
@@ -732,9 +812,16 @@ fn main() -> Result<()> {
     match cli.cmd {
         Cmd::Serve(a) => serve(a)?,
         Cmd::Record(a) => record(a)?,
-        Cmd::Run(RunArgs {
-            experiment: Some(name),
-            common,
+        Cmd::Run(RunCmd { run, tables }) if tables.trace.is_some() || tables.steps.is_some() => {
+            run_with_tables(&run, &tables)?
+        }
+        Cmd::Run(RunCmd {
+            run:
+                RunArgs {
+                    experiment: Some(name),
+                    common,
+                    ..
+                },
             ..
         }) => run_experiment(&name, common.json)?,
         Cmd::Report { out, params } => {
@@ -742,14 +829,10 @@ fn main() -> Result<()> {
             report::write(&results, &out)?;
             eprintln!("felis: wrote {}", out.display());
         }
-        Cmd::Run(a) => {
+        Cmd::Run(RunCmd { run: a, .. }) => {
             let p = run_protocol(&a)?;
-            let t = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_, _| {})?;
-            if a.common.json {
-                println!("{}", serde_json::to_string_pretty(&t)?);
-            } else {
-                print_table(std::slice::from_ref(&t));
-            }
+            let (_, t) = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_, _| {})?;
+            print_runs(&[t], a.common.json)?;
         }
         Cmd::Sweep(a) => {
             let psis = parse_range(&a.psi)?;
@@ -772,6 +855,7 @@ fn main() -> Result<()> {
                             bar.inc(1);
                         }
                     })
+                    .map(|(_, t)| t)
                 })
                 .collect::<Result<_>>()?;
             bar.finish_and_clear();

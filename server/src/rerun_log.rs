@@ -4,9 +4,9 @@
 //! (default 200 Hz). Series names and colours are logged once, as static data.
 
 use crate::blueprint::{self, Pane};
+use crate::channels::CHANNELS;
 use felis_sim::body::LEGS;
-use felis_sim::sim::LegObs;
-use felis_sim::{Event, Phase, Push, Simulation, JOINTS, MUSCLES, SYNERGIES};
+use felis_sim::{Event, Push, Simulation};
 use rerun::blueprint::components::ContainerKind;
 use rerun::{Color, RecordingStream};
 
@@ -78,90 +78,6 @@ pub enum Trace {
     Npg,
     All,
 }
-
-/// A per-leg time series: entity path under the leg, series names, the values, and where
-/// its colours start in the palette (entities sharing a plot start at different places).
-struct Channel {
-    path: &'static str,
-    names: fn() -> Vec<String>,
-    values: fn(&LegObs) -> Vec<f64>,
-    colour_from: usize,
-}
-
-fn named(names: &[&str], unit: &str) -> Vec<String> {
-    names.iter().map(|n| format!("{n}{unit}")).collect()
-}
-
-const CHANNELS: [Channel; 11] = [
-    Channel {
-        path: "synergies",
-        names: || named(&SYNERGIES, ""),
-        values: |l| l.synergies.map(|on| if on { 1.0 } else { 0.0 }).to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        path: "phase",
-        names: || vec!["swing (NPG in F)".into()],
-        values: |l| vec![if l.phase == Phase::F { 1.0 } else { 0.0 }],
-        colour_from: SYNERGIES.len(),
-    },
-    Channel {
-        path: "muscles/activation",
-        names: || named(&MUSCLES, ""),
-        values: |l| l.muscles.map(|m| m.a).to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        path: "muscles/force",
-        names: || named(&MUSCLES, " (N)"),
-        values: |l| l.muscles.map(|m| m.f).to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        path: "muscles/length",
-        names: || named(&MUSCLES, " (L/L0)"),
-        values: |l| l.muscles.map(|m| m.x).to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        path: "muscles/velocity",
-        names: || named(&MUSCLES, " (L0/s)"),
-        values: |l| l.muscles.map(|m| m.v).to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        path: "joints/angle",
-        names: || named(&JOINTS, " (deg)"),
-        values: |l| l.joints.map(f64::to_degrees).to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        path: "joints/velocity",
-        names: || named(&JOINTS, " (deg/s)"),
-        values: |l| l.joint_velocities.map(f64::to_degrees).to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        // The joint stops' torque: zero while a joint is inside its limits.
-        path: "joints/limit_torque",
-        names: || named(&JOINTS, " (N m)"),
-        values: |l| l.limit_torque.to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        // The ground is flat: x is tangential (positive forward), y normal.
-        path: "ground_force",
-        names: || vec!["tangential (N)".into(), "normal (N)".into()],
-        values: |l| l.ground_force.to_vec(),
-        colour_from: 0,
-    },
-    Channel {
-        path: "toe_height",
-        names: || vec!["toe height (m)".into()],
-        values: |l| vec![l.points[3][1]],
-        colour_from: 0,
-    },
-];
 
 /// Per-step gait figures, one point per completed step.
 const GAIT_SERIES: [&str; 6] = [
@@ -313,7 +229,7 @@ impl Logger {
                 styled(
                     &rec,
                     &format!("{leg}/{}", c.path),
-                    &(c.names)(),
+                    &c.names(),
                     c.colour_from,
                 )?;
             }
