@@ -907,3 +907,38 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
     assert!(String::from_utf8_lossy(&r.stderr).contains(".csv or a .parquet"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn set_overrides_a_value_and_refuses_bad_ones_by_path() {
+    let base = [
+        "run",
+        "--psi",
+        "0.25",
+        "--duration",
+        "6",
+        "--warmup",
+        "2",
+        "--json",
+    ];
+    let plain = felis_json(&base);
+    // A weaker hip extensor: the run changes, and its output says why.
+    let set = "body.muscles.PB.fmax=60";
+    let weak = felis_json(&[&base[..], &["--set", set]].concat());
+    assert_eq!(weak["set"], json!([set]));
+    assert!(plain.get("set").is_none());
+    assert_ne!(weak["speed_m_s"], plain["speed_m_s"]);
+    // Unknown paths, values the loader refuses and malformed overrides: errors naming
+    // the path.
+    for (arg, named) in [
+        ("body.muscles.PB.fmaxx=60", "body.muscles.PB.fmaxx"),
+        ("body.muscles.PB.fmax=-5", "body.muscles.PB.fmax"),
+        ("body.muscles.PB.fmax=strong", "body.muscles.PB.fmax"),
+        ("body.muscles.PB.fmax", "body.muscles.PB.fmax"),
+        ("sim.dt_ms=0", "sim.dt_ms"),
+    ] {
+        let r = felis(&[&base[..], &["--set", arg]].concat());
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success(), "{arg} accepted");
+        assert!(err.contains(named), "{arg}: {err}");
+    }
+}

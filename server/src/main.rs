@@ -132,6 +132,50 @@ struct Common {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    set: SetArgs,
+}
+
+/// Parameter overrides from the command line.
+#[derive(Args, Clone, Default)]
+struct SetArgs {
+    /// Override one value of the parameter set, PATH=VALUE (the dotted paths `felis params`
+    /// shows, without `.value`; repeatable). The value keeps its source; its `ref` says it
+    /// was set here. The set is checked as a file would be.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    set: Vec<String>,
+}
+
+impl SetArgs {
+    /// `params` with the overrides.
+    fn apply(&self, params: ParamSet) -> Result<ParamSet> {
+        if self.set.is_empty() {
+            return Ok(params);
+        }
+        let leaves: std::collections::BTreeMap<String, felis_sim::params::P> =
+            params.leaves().into_iter().collect();
+        let mut values = Vec::new();
+        for s in &self.set {
+            let (path, value) = s
+                .split_once('=')
+                .ok_or_else(|| anyhow::anyhow!("--set {s}: expected PATH=VALUE"))?;
+            let path = path.trim().trim_end_matches(".value");
+            let old = leaves.get(path).ok_or_else(|| {
+                anyhow::anyhow!("--set {path}: no such parameter (`felis params` lists them)")
+            })?;
+            let value: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| anyhow::anyhow!("--set {path}: `{value}` is not a number"))?;
+            let mut p = old.clone();
+            p.reference = Some(format!("--set on the command line (was {})", old.value));
+            p.value = value;
+            values.push((path.to_string(), p));
+        }
+        params.with_values(&values).map_err(|e| {
+            anyhow::anyhow!("--set {}: {}", e.path.trim_end_matches(".value"), e.message)
+        })
+    }
 }
 
 #[derive(Args)]
@@ -201,6 +245,8 @@ struct ServeArgs {
     /// Parameter set: an embedded name or a JSON file.
     #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
     params: String,
+    #[command(flatten)]
+    set: SetArgs,
     /// Simulated seconds per wall second, or `max`.
     #[arg(long, default_value = "1")]
     rate: String,
@@ -348,6 +394,9 @@ struct Timed {
     report: Report,
     wall_s: f64,
     realtime_factor: f64,
+    /// The `--set` overrides of the run's parameter set.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    set: Vec<String>,
 }
 
 pub(crate) fn load_params(name: &str) -> Result<ParamSet> {
@@ -413,8 +462,12 @@ fn run_protocol(a: &RunArgs) -> Result<Protocol> {
 }
 
 /// `felis run --experiment`: every run of the protocol file, in parallel.
-fn run_experiment(name: &str, json: bool) -> Result<()> {
-    let e = report::load(name)?;
+fn run_experiment(name: &str, json: bool, set: &SetArgs) -> Result<()> {
+    let mut e = report::load(name)?;
+    if !set.set.is_empty() {
+        let params = set.apply(experiment_params(&e.params)?)?;
+        e.params = experiment::ParamsSource::Inline(Box::new(params));
+    }
     let runs = report::run_all(&report::jobs(&e)?, false)?;
     let reports: Vec<&Report> = runs.iter().map(|r| &r.report).collect();
     if json {
@@ -432,7 +485,7 @@ fn run_experiment(name: &str, json: bool) -> Result<()> {
 /// The one run the arguments describe: its set, protocol and time step (an experiment
 /// must hold a single run).
 fn single_run(a: &RunArgs) -> Result<(ParamSet, Protocol, Option<f64>)> {
-    Ok(match &a.experiment {
+    let (params, p, dt) = match &a.experiment {
         Some(name) => {
             let e = report::load(name)?;
             let mut runs = e.runs();
@@ -449,7 +502,8 @@ fn single_run(a: &RunArgs) -> Result<(ParamSet, Protocol, Option<f64>)> {
             run_protocol(a)?,
             a.common.dt,
         ),
-    })
+    };
+    Ok((a.common.set.apply(params)?, p, dt))
 }
 
 /// `felis run --trace/--steps`: one run, its tables written beside the usual output.
@@ -459,7 +513,7 @@ fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
     }
     let (params, p, dt) = single_run(a)?;
     let mut trace: Option<table::Trace> = None;
-    let (sim, t) = timed_run(params, dt, &p, |sim, _| {
+    let (sim, mut t) = timed_run(params, dt, &p, |sim, _| {
         if out.trace.is_some() {
             trace
                 .get_or_insert_with(|| table::Trace::new(sim, out.trace_hz, out.trace_neurons))
@@ -481,6 +535,7 @@ fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
         table.write(path)?;
         eprintln!("felis: wrote {} steps to {}", table.rows(), path.display());
     }
+    t.set = a.common.set.set.clone();
     print_runs(&[t], a.common.json)
 }
 
@@ -549,6 +604,7 @@ fn timed_run(
             realtime_factor: sim_s / wall_s.max(1e-9),
             wall_s,
             report,
+            set: Vec::new(),
         },
     ))
 }
@@ -719,7 +775,7 @@ pub(crate) const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_A
 
 fn serve(a: ServeArgs) -> Result<()> {
     check_access(&a.bind, a.token.as_deref())?;
-    let params = load_params(&a.params)?;
+    let params = a.set.apply(load_params(&a.params)?)?;
     if !(0.0..=1.0).contains(&a.psi) {
         bail!("--psi must be in [0, 1]");
     }
@@ -823,7 +879,7 @@ fn main() -> Result<()> {
                     ..
                 },
             ..
-        }) => run_experiment(&name, common.json)?,
+        }) => run_experiment(&name, common.json, &common.set)?,
         Cmd::Report { out, params } => {
             let results = report::compute(false, params.as_deref())?;
             report::write(&results, &out)?;
@@ -831,12 +887,14 @@ fn main() -> Result<()> {
         }
         Cmd::Run(RunCmd { run: a, .. }) => {
             let p = run_protocol(&a)?;
-            let (_, t) = timed_run(load_params(&a.common.params)?, a.common.dt, &p, |_, _| {})?;
+            let params = a.common.set.apply(load_params(&a.common.params)?)?;
+            let (_, mut t) = timed_run(params, a.common.dt, &p, |_, _| {})?;
+            t.set = a.common.set.set.clone();
             print_runs(&[t], a.common.json)?;
         }
         Cmd::Sweep(a) => {
             let psis = parse_range(&a.psi)?;
-            let params = load_params(&a.common.params)?;
+            let params = a.common.set.apply(load_params(&a.common.params)?)?;
             let bar = indicatif::ProgressBar::new((psis.len() as f64 * a.common.duration) as u64);
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
@@ -855,7 +913,10 @@ fn main() -> Result<()> {
                             bar.inc(1);
                         }
                     })
-                    .map(|(_, t)| t)
+                    .map(|(_, t)| Timed {
+                        set: a.common.set.set.clone(),
+                        ..t
+                    })
                 })
                 .collect::<Result<_>>()?;
             bar.finish_and_clear();
