@@ -942,3 +942,39 @@ fn set_overrides_a_value_and_refuses_bad_ones_by_path() {
         assert!(err.contains(named), "{arg}: {err}");
     }
 }
+
+#[test]
+fn the_python_example_runs() {
+    // docs/examples/felis_from_python.py: the REST API and the event stream of a live
+    // server, a headless sweep, and a run's Parquet tables in pandas into a plot (pandas,
+    // pyarrow and matplotlib from pip; .ci/run installs them).
+    let dir = temp_dir("python");
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/examples/felis_from_python.py"
+    );
+    let out = Command::new("python3")
+        .args([script, "--felis", env!("CARGO_BIN_EXE_felis"), "--out"])
+        .arg(&dir)
+        .output()
+        .expect("python3");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for part in [
+        "live: Psi 0.35 from step",
+        "sweep: Psi 0.40",
+        "tables: 2001 trace rows",
+    ] {
+        assert!(text.contains(part), "{part} missing from:\n{text}");
+    }
+    // The session it saved replays, and the plot is a PNG.
+    let session = dir.join("session.json");
+    felis_json(&["run", "--experiment", session.to_str().unwrap(), "--json"]);
+    let png = std::fs::read(dir.join("walk.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
