@@ -978,3 +978,67 @@ fn the_python_example_runs() {
     assert!(png.starts_with(b"\x89PNG"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_grid_sweep_runs_every_point_and_equals_single_runs() {
+    let common = ["--duration", "3", "--warmup", "1"];
+    let sweep = |extra: &[&str]| {
+        felis(
+            &[
+                &[
+                    "sweep",
+                    "--psi",
+                    "0.2:0.3:0.1",
+                    "--grid",
+                    "body.muscles.PB.fmax=80:100:20",
+                ][..],
+                &common,
+                extra,
+            ]
+            .concat(),
+        )
+    };
+    let r = sweep(&["--json"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let runs: Value = serde_json::from_slice(&r.stdout).unwrap();
+    let runs = runs.as_array().unwrap();
+    assert_eq!(runs.len(), 4);
+    // Each point equals the single run with the same Psi and override, bit for bit.
+    for run in runs {
+        let psi = run["psi"].as_f64().unwrap().to_string();
+        let set = run["set"][0].as_str().unwrap().to_string();
+        assert!(set.starts_with("body.muscles.PB.fmax="), "{run}");
+        let single = felis_json(
+            &[
+                &["run", "--psi", &psi, "--set", &set, "--json"][..],
+                &common,
+            ]
+            .concat(),
+        );
+        assert_eq!(single["speed_m_s"], run["speed_m_s"], "{psi} {set}");
+        assert_eq!(single["legs"], run["legs"], "{psi} {set}");
+    }
+    // Line mode: one JSON object per finished run, nothing else on stdout.
+    let r = sweep(&["--lines"]);
+    let text = String::from_utf8_lossy(&r.stdout);
+    assert_eq!(text.lines().count(), 4, "{text}");
+    assert!(text
+        .lines()
+        .all(|l| serde_json::from_str::<Value>(l).is_ok()));
+    // A path that does not exist, or a value the loader refuses: named, before any run.
+    for (grid, named) in [
+        ("body.muscles.PB.fmaxx=80:100:20", "body.muscles.PB.fmaxx"),
+        ("body.muscles.PB.fmax=-10:10:20", "body.muscles.PB.fmax"),
+        ("body.muscles.PB.fmax=100:80:20", "body.muscles.PB.fmax"),
+    ] {
+        let r = felis(
+            &[
+                &["sweep", "--psi", "0.2:0.2:0.1", "--grid", grid][..],
+                &common,
+            ]
+            .concat(),
+        );
+        assert!(!r.status.success(), "{grid} accepted");
+        assert!(String::from_utf8_lossy(&r.stderr).contains(named), "{grid}");
+    }
+}

@@ -297,6 +297,13 @@ struct SweepArgs {
     /// START:END:STEP, inclusive.
     #[arg(long, default_value = "0.05:0.45:0.05")]
     psi: String,
+    /// Sweep a parameter too, PATH=START:END:STEP (inclusive; repeatable): one run per
+    /// point of the grid of every --grid and --psi, each value checked as `--set` is.
+    #[arg(long = "grid", value_name = "PATH=START:END:STEP")]
+    grid: Vec<String>,
+    /// One JSON line per finished run on stdout, no progress bar (for batch logs).
+    #[arg(long)]
+    lines: bool,
     #[command(flatten)]
     common: Common,
 }
@@ -539,6 +546,7 @@ fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
     print_runs(&[t], a.common.json)
 }
 
+/// One run: its JSON object, or the table.
 fn print_runs(t: &[Timed], json: bool) -> Result<()> {
     if json {
         for t in t {
@@ -546,6 +554,16 @@ fn print_runs(t: &[Timed], json: bool) -> Result<()> {
         }
     } else {
         print_table(t);
+    }
+    Ok(())
+}
+
+/// Several runs: a JSON array, or the table.
+fn print_runs_as(runs: &[Timed], json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(runs)?);
+    } else {
+        print_table(runs);
     }
     Ok(())
 }
@@ -619,6 +637,17 @@ fn print_table(runs: &[Timed]) {
         .map(|t| (&t.report, Some(t.realtime_factor)))
         .collect();
     print_rows(&rows);
+    // Which overrides each row ran with, when they differ.
+    if runs.iter().any(|t| t.set != runs[0].set) {
+        for (i, t) in runs.iter().enumerate() {
+            println!(
+                "  row {}: psi {:.2}, --set {}",
+                i + 1,
+                t.report.psi,
+                t.set.join(" ")
+            );
+        }
+    }
 }
 
 fn print_reports(reports: &[&Report], rtf: Option<f64>) {
@@ -745,26 +774,63 @@ fn diff_table(a: &ParamSet, b: &ParamSet) -> String {
     out
 }
 
-fn parse_range(s: &str) -> Result<Vec<f64>> {
+/// The values of `START:END:STEP`, inclusive (`what` names it in errors).
+fn parse_steps(s: &str, what: &str) -> Result<Vec<f64>> {
     let parts: Vec<f64> = s
         .split(':')
         .map(|p| p.trim().parse::<f64>())
         .collect::<Result<_, _>>()
-        .with_context(|| format!("--psi `{s}`: expected START:END:STEP"))?;
+        .with_context(|| format!("{what} `{s}`: expected START:END:STEP"))?;
     let [a, b, step] = parts[..] else {
-        bail!("--psi `{s}`: expected START:END:STEP")
+        bail!("{what} `{s}`: expected START:END:STEP")
     };
-    if step.is_nan()
-        || step <= 0.0
-        || b < a
-        || !(0.0..=1.0).contains(&a)
-        || !(0.0..=1.0).contains(&b)
-    {
-        bail!("--psi `{s}`: need 0 <= START <= END <= 1 and STEP > 0");
+    if !(a.is_finite() && b.is_finite() && step > 0.0 && step.is_finite() && b >= a) {
+        bail!("{what} `{s}`: need START <= END and STEP > 0");
     }
     let n = ((b - a) / step + 1e-9).floor() as usize;
+    if n > 10_000 {
+        bail!("{what} `{s}`: more than 10000 values");
+    }
     Ok((0..=n)
         .map(|i| ((a + i as f64 * step) * 1e6).round() / 1e6)
+        .collect())
+}
+
+fn parse_range(s: &str) -> Result<Vec<f64>> {
+    let v = parse_steps(s, "--psi")?;
+    if v.iter().any(|p| !(0.0..=1.0).contains(p)) {
+        bail!("--psi `{s}`: Psi must be in [0, 1]");
+    }
+    Ok(v)
+}
+
+/// Every point of the sweep: its Psi and its `--set` overrides (the fixed ones, then one
+/// per --grid), each checked before any run starts.
+fn grid_points(a: &SweepArgs, base: &ParamSet) -> Result<Vec<(f64, SetArgs)>> {
+    let mut points = vec![a.common.set.clone()];
+    for g in &a.grid {
+        let (path, range) = g
+            .split_once('=')
+            .ok_or_else(|| anyhow::anyhow!("--grid {g}: expected PATH=START:END:STEP"))?;
+        let values = parse_steps(range, &format!("--grid {path}"))?;
+        points = points
+            .iter()
+            .flat_map(|p| {
+                values.iter().map(move |v| {
+                    let mut p = p.clone();
+                    p.set.push(format!("{path}={v}"));
+                    p
+                })
+            })
+            .collect();
+    }
+    for p in &points {
+        p.apply(base.clone())?;
+    }
+    let psis = parse_range(&a.psi)?;
+    Ok(psis
+        .iter()
+        .flat_map(|&psi| points.iter().map(move |p| (psi, p.clone())))
         .collect())
 }
 
@@ -893,37 +959,43 @@ fn main() -> Result<()> {
             print_runs(&[t], a.common.json)?;
         }
         Cmd::Sweep(a) => {
-            let psis = parse_range(&a.psi)?;
-            let params = a.common.set.apply(load_params(&a.common.params)?)?;
-            let bar = indicatif::ProgressBar::new((psis.len() as f64 * a.common.duration) as u64);
+            let base = load_params(&a.common.params)?;
+            let points = grid_points(&a, &base)?;
+            let bar = if a.lines {
+                indicatif::ProgressBar::hidden()
+            } else {
+                indicatif::ProgressBar::new((points.len() as f64 * a.common.duration) as u64)
+            };
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
                     "{bar:40} {pos}/{len} simulated s ({eta} left)",
                 )
                 .expect("valid template"),
             );
-            let runs: Vec<Timed> = psis
+            let runs: Vec<Timed> = points
                 .par_iter()
-                .map(|&psi| {
-                    let p = protocol(&a.common, vec![(0.0, psi)])?;
+                .map(|(psi, set)| {
+                    let p = protocol(&a.common, vec![(0.0, *psi)])?;
                     let mut last = 0.0;
-                    timed_run(params.clone(), a.common.dt, &p, |sim, _| {
+                    let (_, t) = timed_run(set.apply(base.clone())?, a.common.dt, &p, |sim, _| {
                         if sim.time() - last >= 1.0 {
                             last = sim.time();
                             bar.inc(1);
                         }
-                    })
-                    .map(|(_, t)| Timed {
-                        set: a.common.set.set.clone(),
+                    })?;
+                    let t = Timed {
+                        set: set.set.clone(),
                         ..t
-                    })
+                    };
+                    if a.lines {
+                        println!("{}", serde_json::to_string(&t)?);
+                    }
+                    Ok(t)
                 })
                 .collect::<Result<_>>()?;
             bar.finish_and_clear();
-            if a.common.json {
-                println!("{}", serde_json::to_string_pretty(&runs)?);
-            } else {
-                print_table(&runs);
+            if !a.lines {
+                print_runs_as(&runs, a.common.json)?;
             }
         }
         Cmd::Bench(a) if a.live => bench::live(&load_params(&a.params)?, a.psi, a.duration)?,
