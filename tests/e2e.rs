@@ -802,6 +802,9 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
     assert_eq!(unit("left/muscles/force/VL"), "N");
     assert_eq!(unit("right/joints/angle/knee"), "deg");
     assert_eq!(unit("left/ground_force/normal"), "N");
+    // What made it: the same provenance as the run's JSON.
+    let provenance: Value = serde_json::from_str(&schema.metadata()["felis_provenance"]).unwrap();
+    assert_eq!(provenance, run["provenance"]);
     assert_eq!(
         schema.fields().len(),
         5 + 2 * 45,
@@ -924,8 +927,13 @@ fn set_overrides_a_value_and_refuses_bad_ones_by_path() {
     // A weaker hip extensor: the run changes, and its output says why.
     let set = "body.muscles.PB.fmax=60";
     let weak = felis_json(&[&base[..], &["--set", set]].concat());
-    assert_eq!(weak["set"], json!([set]));
-    assert!(plain.get("set").is_none());
+    assert_eq!(weak["provenance"]["set"], json!([set]));
+    assert_eq!(plain["provenance"]["set"], json!([]));
+    assert_ne!(
+        weak["provenance"]["params_hash"],
+        plain["provenance"]["params_hash"]
+    );
+    assert!(weak["provenance"]["command_line"].to_string().contains(set));
     assert_ne!(weak["speed_m_s"], plain["speed_m_s"]);
     // Unknown paths, values the loader refuses and malformed overrides: errors naming
     // the path.
@@ -1006,7 +1014,7 @@ fn a_grid_sweep_runs_every_point_and_equals_single_runs() {
     // Each point equals the single run with the same Psi and override, bit for bit.
     for run in runs {
         let psi = run["psi"].as_f64().unwrap().to_string();
-        let set = run["set"][0].as_str().unwrap().to_string();
+        let set = run["provenance"]["set"][0].as_str().unwrap().to_string();
         assert!(set.starts_with("body.muscles.PB.fmax="), "{run}");
         let single = felis_json(
             &[

@@ -401,9 +401,32 @@ struct Timed {
     report: Report,
     wall_s: f64,
     realtime_factor: f64,
-    /// The `--set` overrides of the run's parameter set.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    provenance: Provenance,
+}
+
+/// What made an output: Felis's version and git revision, the parameter set (name,
+/// FNV-1a hash of the resolved set, `--set` overrides) and the command line.
+#[derive(Serialize, Clone)]
+pub(crate) struct Provenance {
+    felis: &'static str,
+    git_revision: &'static str,
+    params: String,
+    params_hash: String,
     set: Vec<String>,
+    command_line: Vec<String>,
+}
+
+impl Provenance {
+    fn of(params: &ParamSet, set: &[String]) -> Self {
+        Provenance {
+            felis: rerun_log::VERSION,
+            git_revision: rerun_log::GIT_REVISION,
+            params: params.name.clone(),
+            params_hash: params.hash(),
+            set: set.to_vec(),
+            command_line: std::env::args().collect(),
+        }
+    }
 }
 
 pub(crate) fn load_params(name: &str) -> Result<ParamSet> {
@@ -520,15 +543,20 @@ fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
     }
     let (params, p, dt) = single_run(a)?;
     let mut trace: Option<table::Trace> = None;
-    let (sim, mut t) = timed_run(params, dt, &p, |sim, _| {
+    let (sim, t) = timed_run(params, &a.common.set.set, dt, &p, |sim, _| {
         if out.trace.is_some() {
             trace
                 .get_or_insert_with(|| table::Trace::new(sim, out.trace_hz, out.trace_neurons))
                 .sample(sim)
         }
     })?;
+    let meta = [(
+        "felis_provenance".to_string(),
+        serde_json::to_string(&t.provenance)?,
+    )];
     if let (Some(path), Some(trace)) = (&out.trace, trace) {
-        let table = trace.into_table();
+        let mut table = trace.into_table();
+        table.metadata = meta.to_vec();
         table.write(path)?;
         eprintln!(
             "felis: wrote {} rows of {} columns to {}",
@@ -538,11 +566,11 @@ fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
         );
     }
     if let Some(path) = &out.steps {
-        let table = table::steps(&sim);
+        let mut table = table::steps(&sim);
+        table.metadata = meta.to_vec();
         table.write(path)?;
         eprintln!("felis: wrote {} steps to {}", table.rows(), path.display());
     }
-    t.set = a.common.set.set.clone();
     print_runs(&[t], a.common.json)
 }
 
@@ -589,7 +617,9 @@ fn record(a: RecordArgs) -> Result<()> {
     };
     let mut logger = rerun_log::Logger::new(rec, &probe, a.tracing, &about)?;
     drop(probe);
-    let (_, t) = timed_run(params, dt, &p, |sim, events| logger.log(sim, events))?;
+    let (_, t) = timed_run(params, &a.run.common.set.set, dt, &p, |sim, events| {
+        logger.log(sim, events)
+    })?;
     logger.flush();
     drop(logger);
     eprintln!(
@@ -607,10 +637,12 @@ fn record(a: RecordArgs) -> Result<()> {
 
 fn timed_run(
     params: ParamSet,
+    set: &[String],
     dt: Option<f64>,
     p: &Protocol,
     progress: impl FnMut(&felis_sim::Simulation, &[felis_sim::Event]),
 ) -> Result<(felis_sim::Simulation, Timed)> {
+    let provenance = Provenance::of(&params, set);
     let start = Instant::now();
     let (sim, report) =
         experiment::run(params, dt, p, progress).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -622,7 +654,7 @@ fn timed_run(
             realtime_factor: sim_s / wall_s.max(1e-9),
             wall_s,
             report,
-            set: Vec::new(),
+            provenance,
         },
     ))
 }
@@ -638,14 +670,13 @@ fn print_table(runs: &[Timed]) {
         .collect();
     print_rows(&rows);
     // Which overrides each row ran with, when they differ.
-    if runs.iter().any(|t| t.set != runs[0].set) {
+    if runs
+        .iter()
+        .any(|t| t.provenance.set != runs[0].provenance.set)
+    {
         for (i, t) in runs.iter().enumerate() {
-            println!(
-                "  row {}: psi {:.2}, --set {}",
-                i + 1,
-                t.report.psi,
-                t.set.join(" ")
-            );
+            let set = t.provenance.set.join(" ");
+            println!("  row {}: psi {:.2}, --set {set}", i + 1, t.report.psi);
         }
     }
 }
@@ -954,8 +985,7 @@ fn main() -> Result<()> {
         Cmd::Run(RunCmd { run: a, .. }) => {
             let p = run_protocol(&a)?;
             let params = a.common.set.apply(load_params(&a.common.params)?)?;
-            let (_, mut t) = timed_run(params, a.common.dt, &p, |_, _| {})?;
-            t.set = a.common.set.set.clone();
+            let (_, t) = timed_run(params, &a.common.set.set, a.common.dt, &p, |_, _| {})?;
             print_runs(&[t], a.common.json)?;
         }
         Cmd::Sweep(a) => {
@@ -977,16 +1007,13 @@ fn main() -> Result<()> {
                 .map(|(psi, set)| {
                     let p = protocol(&a.common, vec![(0.0, *psi)])?;
                     let mut last = 0.0;
-                    let (_, t) = timed_run(set.apply(base.clone())?, a.common.dt, &p, |sim, _| {
+                    let params = set.apply(base.clone())?;
+                    let (_, t) = timed_run(params, &set.set, a.common.dt, &p, |sim, _| {
                         if sim.time() - last >= 1.0 {
                             last = sim.time();
                             bar.inc(1);
                         }
                     })?;
-                    let t = Timed {
-                        set: set.set.clone(),
-                        ..t
-                    };
                     if a.lines {
                         println!("{}", serde_json::to_string(&t)?);
                     }

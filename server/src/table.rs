@@ -21,10 +21,11 @@ pub enum Data {
     Text(Vec<String>),
 }
 
-/// Columns of equal length.
+/// Columns of equal length, and key-value metadata (Parquet only: CSV has no place for it).
 #[derive(Default)]
 pub struct Table {
     pub columns: Vec<Column>,
+    pub metadata: Vec<(String, String)>,
 }
 
 impl Table {
@@ -101,7 +102,10 @@ impl Table {
                 }
             })
             .collect();
-        let schema = Arc::new(Schema::new(fields));
+        let schema = Arc::new(Schema::new_with_metadata(
+            fields,
+            self.metadata.iter().cloned().collect(),
+        ));
         let batch = RecordBatch::try_new(schema.clone(), arrays)?;
         let mut w =
             parquet::arrow::ArrowWriter::try_new(std::fs::File::create(path)?, schema, None)?;
@@ -155,7 +159,10 @@ impl Trace {
             every_s: 1.0 / hz,
             next: 0.0,
             neurons,
-            table: Table { columns },
+            table: Table {
+                columns,
+                metadata: Vec::new(),
+            },
         }
     }
 
@@ -203,6 +210,7 @@ pub fn steps(sim: &Simulation) -> Table {
         data: Data::F64(rows.iter().map(f).collect()),
     };
     Table {
+        metadata: Vec::new(),
         columns: vec![
             Column {
                 name: "leg".into(),
