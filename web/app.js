@@ -482,6 +482,10 @@ function onEvent(e) {
     refreshMetrics();
   } else if (e.kind === "fall") {
     log(`FALL (${e.reason})`);
+  } else if (e.kind === "recording_stopped") {
+    // The server stopped it (its folder ran short of space): say so where errors show.
+    showError(new Error(`recording ${e.name} stopped at t = ${e.t.toFixed(2)} s: ${e.reason}`));
+    refreshRecordings();
   }
 }
 
