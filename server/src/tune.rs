@@ -448,8 +448,8 @@ impl Objective {
         if !(self.window_start_s >= 0.0 && self.window_start_s < self.duration_s) {
             return bad("window_start_s", "must be >= 0 and below duration_s");
         }
-        if self.dt_s.is_some_and(|dt| !(dt > 0.0 && dt <= 0.005)) {
-            return bad("dt_s", "must be in (0, 0.005] s");
+        if let Some(Err(e)) = self.dt_s.map(felis_sim::sim::check_dt) {
+            return bad("dt_s", &e);
         }
         for (name, v) in self.weights.named() {
             if !(v.is_finite() && v >= 0.0) {

@@ -562,9 +562,7 @@ impl Experiment {
             );
         }
         if let Some(dt) = f.dt_s {
-            if !(dt.is_finite() && dt > 0.0 && dt <= 0.005) {
-                return fail("dt_s".into(), "must be in (0, 0.005] s".into());
-            }
+            crate::sim::check_dt(dt).or_else(|e| fail("dt_s".into(), e))?;
         }
         if !(f.warmup_s.is_finite() && f.warmup_s >= 0.0 && f.warmup_s < f.duration_s) {
             return fail(

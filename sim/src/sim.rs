@@ -327,12 +327,10 @@ impl Simulation {
 
     /// A new run with an explicit time step (s).
     pub fn with_dt(params: ParamSet, dt: f64) -> Result<Self, ParamError> {
-        if !(dt > 0.0 && dt <= 0.005) {
-            return Err(ParamError {
-                path: "dt".into(),
-                message: format!("time step must be in (0, 5 ms], got {dt} s"),
-            });
-        }
+        check_dt(dt).map_err(|message| ParamError {
+            path: "dt".into(),
+            message,
+        })?;
         params.validate()?;
         let mut lc = LegController::new(&params.controller, dt)?;
         lc.start_in(Phase::E);
@@ -749,6 +747,19 @@ fn check_psi(psi: f64) -> Result<(), InputError> {
         Ok(())
     } else {
         Err(bad("psi", format!("must be a number in [0, 1], got {psi}")))
+    }
+}
+
+/// The longest time step a run may take (s): the controller's filters and the contact
+/// spring are resolved well below it.
+pub const MAX_DT_S: f64 = 0.005;
+
+/// Whether `dt` (s) is a time step a run may take; the message says the bound.
+pub fn check_dt(dt: f64) -> Result<(), String> {
+    if dt > 0.0 && dt <= MAX_DT_S {
+        Ok(())
+    } else {
+        Err(format!("the time step must be in (0, {MAX_DT_S}] s, got {dt} s"))
     }
 }
 
