@@ -8,7 +8,7 @@ use axum::http::StatusCode;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
-use felis_sim::sim::{limits, InputError, Push};
+use felis_sim::sim::{limits, InputError, Push, PSI_RANGE};
 use felis_sim::{Input, Leg, ParamSet};
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
@@ -711,7 +711,7 @@ pub fn request_schemas() -> Vec<(&'static str, Value)> {
             "PsiReq",
             strict(
                 json!({
-                    "psi": {"type": "number", "minimum": 0.0, "maximum": 1.0, "description": "descending drive"},
+                    "psi": {"type": "number", "minimum": PSI_RANGE.start(), "maximum": PSI_RANGE.end(), "description": "descending drive"},
                     "ramp_s": {"type": "number", "minimum": 0.0, "description": "ramp time (s); 0 or absent: at once"},
                 }),
                 &["psi"],
@@ -785,7 +785,7 @@ pub struct Limits {
 }
 
 pub const LIMITS: Limits = Limits {
-    psi: [0.0, 1.0],
+    psi: [*PSI_RANGE.start(), *PSI_RANGE.end()],
     impulse_n_s_max: limits::MAX_IMPULSE,
     force_n_max: limits::MAX_FORCE,
     force_duration_s_max: limits::MAX_FORCE_DURATION,

@@ -476,7 +476,7 @@ fn run_protocol(a: &RunArgs) -> Result<Protocol> {
         }
         (None, p) => {
             let psi = p.unwrap_or(0.25);
-            if !(0.0..=1.0).contains(&psi) {
+            if !felis_sim::sim::psi_ok(psi) {
                 bail!("--psi must be in [0, 1]");
             }
             vec![(0.0, psi)]
@@ -716,7 +716,7 @@ fn robustness(a: RobustnessArgs) -> Result<()> {
     use felis_sim::robustness::{self as rb, Outcome};
     let params = load_params(&a.params)?;
     for &psi in a.psi.iter().chain(&a.psi_steps) {
-        if !(0.0..=1.0).contains(&psi) {
+        if !felis_sim::sim::psi_ok(psi) {
             bail!("Psi {psi} is outside [0, 1]");
         }
     }
@@ -829,7 +829,7 @@ fn parse_steps(s: &str, what: &str) -> Result<Vec<f64>> {
 
 fn parse_range(s: &str) -> Result<Vec<f64>> {
     let v = parse_steps(s, "--psi")?;
-    if v.iter().any(|p| !(0.0..=1.0).contains(p)) {
+    if !v.iter().all(|p| felis_sim::sim::psi_ok(*p)) {
         bail!("--psi `{s}`: Psi must be in [0, 1]");
     }
     Ok(v)
@@ -873,7 +873,7 @@ pub(crate) const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_A
 fn serve(a: ServeArgs) -> Result<()> {
     check_access(&a.bind, a.token.as_deref())?;
     let params = a.set.apply(load_params(&a.params)?)?;
-    if !(0.0..=1.0).contains(&a.psi) {
+    if !felis_sim::sim::psi_ok(a.psi) {
         bail!("--psi must be in [0, 1]");
     }
     let rate = match a.rate.parse::<f64>() {

@@ -419,7 +419,7 @@ impl Objective {
         if self.psi.is_empty() {
             return bad("psi", "needs at least one value");
         }
-        if let Some(i) = self.psi.iter().position(|p| !(0.0..=1.0).contains(p)) {
+        if let Some(i) = self.psi.iter().position(|p| !felis_sim::sim::psi_ok(*p)) {
             return Err((format!("psi[{i}]"), "Psi must be in [0, 1]".into()));
         }
         for (name, list) in [
@@ -427,7 +427,7 @@ impl Objective {
             ("psi_steps", &self.psi_steps),
             ("pushes.psi", &self.pushes.psi),
         ] {
-            if let Some(i) = list.iter().position(|p| !(0.0..=1.0).contains(p)) {
+            if let Some(i) = list.iter().position(|p| !felis_sim::sim::psi_ok(*p)) {
                 return Err((format!("{name}[{i}]"), "Psi must be in [0, 1]".into()));
             }
         }

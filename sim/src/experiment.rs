@@ -130,7 +130,7 @@ impl Protocol {
             if i == 0 && t != 0.0 {
                 return Err((i, "the schedule must start at time 0".into()));
             }
-            if !(0.0..=1.0).contains(&psi) {
+            if !crate::sim::psi_ok(psi) {
                 return Err((i, "Psi must be in [0, 1]".into()));
             }
             if i > 0 && t <= schedule[i - 1].0 {
@@ -609,7 +609,7 @@ impl Experiment {
                 if values.is_empty() {
                     return fail("sweep_psi".into(), "needs at least one value".into());
                 }
-                if let Some(i) = values.iter().position(|p| !(0.0..=1.0).contains(p)) {
+                if let Some(i) = values.iter().position(|p| !crate::sim::psi_ok(*p)) {
                     return fail(format!("sweep_psi[{i}]"), "Psi must be in [0, 1]".into());
                 }
                 vec![(0.0, values[0])]

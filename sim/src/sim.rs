@@ -742,8 +742,16 @@ pub fn body_names() -> Vec<String> {
     BODY_NAMES.iter().map(|s| s.to_string()).collect()
 }
 
+/// The range of the descending drive Psi.
+pub const PSI_RANGE: std::ops::RangeInclusive<f64> = 0.0..=1.0;
+
+/// Whether a Psi is in [`PSI_RANGE`].
+pub fn psi_ok(psi: f64) -> bool {
+    PSI_RANGE.contains(&psi)
+}
+
 fn check_psi(psi: f64) -> Result<(), InputError> {
-    if psi.is_finite() && (0.0..=1.0).contains(&psi) {
+    if psi_ok(psi) {
         Ok(())
     } else {
         Err(bad("psi", format!("must be a number in [0, 1], got {psi}")))
