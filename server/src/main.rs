@@ -5,6 +5,7 @@ mod accept;
 mod api;
 mod bench;
 mod blueprint;
+mod catalog;
 mod channels;
 mod cmaes;
 mod live;
@@ -429,12 +430,11 @@ impl Provenance {
     }
 }
 
+/// A parameter set by embedded name or file (`catalog`).
 pub(crate) fn load_params(name: &str) -> Result<ParamSet> {
-    if name.ends_with(".json") || std::path::Path::new(name).is_file() {
-        let text = std::fs::read_to_string(name).with_context(|| format!("reading {name}"))?;
-        ParamSet::from_json(&text).map_err(|e| anyhow::anyhow!("{name}: {e}"))
-    } else {
-        ParamSet::named(name).map_err(|e| anyhow::anyhow!("{e}"))
+    match catalog::file_text(name)? {
+        Some(text) => ParamSet::from_json(&text).map_err(|e| anyhow::anyhow!("{name}: {e}")),
+        None => ParamSet::named(name).map_err(|e| anyhow::anyhow!("{e}")),
     }
 }
 

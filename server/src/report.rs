@@ -28,8 +28,7 @@ pub const EMBEDDED: [(&str, &str); 4] = [
 
 /// A protocol by embedded name or file path. Errors name the file and the field.
 pub fn load(name: &str) -> Result<Experiment> {
-    let (origin, text) = if name.ends_with(".json") || Path::new(name).is_file() {
-        let text = std::fs::read_to_string(name).with_context(|| format!("reading {name}"))?;
+    let (origin, text) = if let Some(text) = crate::catalog::file_text(name)? {
         (name.to_string(), text)
     } else {
         let (_, text) = EMBEDDED.iter().find(|(n, _)| *n == name).ok_or_else(|| {
