@@ -122,7 +122,7 @@ struct Common {
     #[arg(long, default_value_t = 30.0)]
     duration: f64,
     /// Gait figures are means over steps after this time (s).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = experiment::DEFAULT_WARMUP_S)]
     warmup: f64,
     /// Which leg's first step is evoked.
     #[arg(long, value_enum, default_value = "left")]

@@ -11,6 +11,10 @@ use serde::{Deserialize, Serialize};
 /// Psi 0.40 with the tuned set; at 0.02-0.05 s it starts at every Psi tested).
 pub const DEFAULT_FIRST_STEP_AT: f64 = 0.05;
 
+/// Gait figures are means over the steps after this time by default (s): the gait has
+/// settled from its evoked start by then.
+pub const DEFAULT_WARMUP_S: f64 = 5.0;
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Protocol {
     /// (time s, Psi) breakpoints, sorted by time; Psi is constant between them.
@@ -53,7 +57,7 @@ impl Protocol {
             psi_schedule: vec![(0.0, psi)],
             psi_ramp_s: 0.0,
             duration_s,
-            warmup_s: 5.0,
+            warmup_s: DEFAULT_WARMUP_S,
             first_leg: Leg::Left,
             first_step_at_s: Some(DEFAULT_FIRST_STEP_AT),
             perturbations: Vec::new(),
@@ -528,7 +532,7 @@ fn default_params() -> serde_json::Value {
     crate::params::DEFAULT_SET.into()
 }
 fn default_warmup() -> f64 {
-    5.0
+    DEFAULT_WARMUP_S
 }
 fn default_first_step_at() -> Option<f64> {
     Some(DEFAULT_FIRST_STEP_AT)
