@@ -928,6 +928,7 @@ fn set_overrides_a_value_and_refuses_bad_ones_by_path() {
     let set = "body.muscles.PB.fmax=60";
     let weak = felis_json(&[&base[..], &["--set", set]].concat());
     assert_eq!(weak["provenance"]["set"], json!([set]));
+    assert_eq!(weak["params"], "physio-p1+set");
     assert_eq!(plain["provenance"]["set"], json!([]));
     assert_ne!(
         weak["provenance"]["params_hash"],

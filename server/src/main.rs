@@ -58,6 +58,9 @@ enum Cmd {
         /// (sweep, fig9, perturb); the oscillator experiment keeps its own.
         #[arg(long)]
         params: Option<String>,
+        /// Overrides of that set (as `felis run --set`).
+        #[command(flatten)]
+        set: SetArgs,
     },
     /// Tune free parameters with CMA-ES against the study's results; writes a named set
     /// (an overlay, values sourced `tuned`) and its report. See README, "Tuning".
@@ -173,9 +176,13 @@ impl SetArgs {
             p.value = value;
             values.push((path.to_string(), p));
         }
-        params.with_values(&values).map_err(|e| {
+        // Named for what it is: not the set it was made from.
+        let name = format!("{}+set", params.name);
+        let mut set = params.with_values(&values).map_err(|e| {
             anyhow::anyhow!("--set {}: {}", e.path.trim_end_matches(".value"), e.message)
-        })
+        })?;
+        set.name = name;
+        Ok(set)
     }
 }
 
@@ -977,8 +984,17 @@ fn main() -> Result<()> {
                 },
             ..
         }) => run_experiment(&name, common.json, &common.set)?,
-        Cmd::Report { out, params } => {
-            let results = report::compute(false, params.as_deref())?;
+        Cmd::Report { out, params, set } => {
+            let params = match (params, set.set.is_empty()) {
+                (None, true) => None,
+                (Some(name), true) => Some(experiment::ParamsSource::Named(name)),
+                (name, false) => {
+                    let base = name.as_deref().unwrap_or(felis_sim::params::DEFAULT_SET);
+                    let set = set.apply(load_params(base)?)?;
+                    Some(experiment::ParamsSource::Inline(Box::new(set)))
+                }
+            };
+            let results = report::compute(false, params)?;
             report::write(&results, &out)?;
             eprintln!("felis: wrote {}", out.display());
         }

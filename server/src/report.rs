@@ -1223,14 +1223,14 @@ pub struct Results {
 /// Run the four shipped experiments. `params` (a set name or file) replaces the set of
 /// every experiment that uses the default one; the oscillator experiment keeps its own,
 /// a different NPG.
-pub fn compute(quiet: bool, params: Option<&str>) -> Result<Results> {
+pub fn compute(quiet: bool, params: Option<ParamsSource>) -> Result<Results> {
     let exps: Vec<Experiment> = ["sweep", "fig9", "perturb", "oscillator"]
         .iter()
         .map(|n| {
             let mut e = load(n)?;
             let default = ParamsSource::Named(felis_sim::params::DEFAULT_SET.into());
-            if let Some(p) = params.filter(|_| e.params == default) {
-                e.params = ParamsSource::Named(p.to_string());
+            if let Some(p) = params.as_ref().filter(|_| e.params == default) {
+                e.params = p.clone();
             }
             Ok(e)
         })
