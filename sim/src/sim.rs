@@ -767,7 +767,9 @@ pub fn check_dt(dt: f64) -> Result<(), String> {
     if dt > 0.0 && dt <= MAX_DT_S {
         Ok(())
     } else {
-        Err(format!("the time step must be in (0, {MAX_DT_S}] s, got {dt} s"))
+        Err(format!(
+            "the time step must be in (0, {MAX_DT_S}] s, got {dt} s"
+        ))
     }
 }
 
