@@ -87,20 +87,51 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
     let rgb = |hex: u32| [(hex >> 16) as u8, (hex >> 8) as u8, hex as u8];
     let (trunk, green) = (rgb(0x444444), rgb(0x2ca02c));
     let mut probes = Vec::new();
-    for (leg, colour) in [("left", rgb(0x1f77b4)), ("right", rgb(0xd62728))] {
-        let p = &f["legs"][leg];
-        probes.push((format!("{leg} knee"), px(&p[1]), vec![colour]));
-        probes.push((format!("{leg} ankle"), px(&p[2]), vec![colour]));
-        // The toe's disc: filled green in contact, white (opaque) in the air.
-        let toe = if s["legs"][leg]["contact"] == true {
+    // The toe's disc: filled green in contact, white (opaque) in the air.
+    let toe_fill = |leg: &str| {
+        if s["legs"][leg]["contact"] == true {
             green
         } else {
             [255, 255, 255]
-        };
-        probes.push((format!("{leg} toe"), px(&p[3]), vec![toe]));
+        }
+    };
+    let (left, right) = (rgb(0x1f77b4), rgb(0xd62728));
+    // The right leg is drawn over the left (line 4 px wide, toe disc of radius 6): where it
+    // passes within reach of a left-leg probe, its colours may show there instead.
+    let r: Vec<[f64; 2]> = (0..4).map(|i| px(&f["legs"]["right"][i])).collect();
+    let dist = |p: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-9))
+            .clamp(0.0, 1.0);
+        ((p[0] - a[0] - t * dx).powi(2) + (p[1] - a[1] - t * dy).powi(2)).sqrt()
+    };
+    let under_right = |p: [f64; 2]| {
+        let mut c = Vec::new();
+        if (0..3).any(|i| dist(p, r[i], r[i + 1]) <= 3.0 + 2.0 + 1.0) {
+            c.push(right);
+        }
+        if dist(p, r[3], r[3]) <= 3.0 + 7.0 {
+            c.extend([right, toe_fill("right"), green]);
+        }
+        c
+    };
+    for (leg, colour) in [("left", left), ("right", right)] {
+        let p = &f["legs"][leg];
+        for (part, i, own) in [
+            ("knee", 1, colour),
+            ("ankle", 2, colour),
+            ("toe", 3, toe_fill(leg)),
+        ] {
+            let at = px(&p[i]);
+            let mut colours = vec![own];
+            if leg == "left" {
+                colours.extend(under_right(at));
+            }
+            probes.push((format!("{leg} {part}"), at, colours));
+        }
     }
     let hip = px(&f["hip"]);
-    probes.push(("hip".into(), hip, vec![trunk, rgb(0x1f77b4), rgb(0xd62728)]));
+    probes.push(("hip".into(), hip, vec![trunk, left, right]));
     let points: Vec<[f64; 2]> = probes.iter().map(|p| p.1).collect();
     // A control: 60 px above the hip there is no part of the figure.
     let above = [hip[0], hip[1] - 60.0];
@@ -126,7 +157,7 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
         );
     }
     let control = &near[probes.len()];
-    for col in [trunk, rgb(0x1f77b4), rgb(0xd62728)] {
+    for col in [trunk, left, right] {
         assert!(!has(control, col), "the figure reaches 60 px above the hip");
     }
     for leg in ["left", "right"] {
@@ -156,9 +187,9 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
     // The table refreshes every second: wait for the paused metrics, then each cell is
     // the server's figure at the table's precision.
     let m = server.get("/api/metrics");
-    let at = format!("at t = {:.1} s", m["t"].as_f64().unwrap());
+    let t = m["t"].as_f64().unwrap();
     until("the gait table of the paused metrics", || async {
-        text(c, "#m-summary").await.contains(&at).then_some(())
+        (js(c, "return shownMetricsT").await.as_f64() == Some(t)).then_some(())
     })
     .await;
     for leg in ["left", "right"] {

@@ -217,6 +217,7 @@ async function refreshInfo() {
 
 const fmt = (x, k = 3) => (x === null || x === undefined || Number.isNaN(x) ? "–" : x.toFixed(k));
 let metricsBusy = false;
+let shownMetricsT = null; // the time of the metrics in the table (the tests compare it)
 
 async function refreshMetrics() {
   if (metricsBusy || !connected) return;
@@ -235,6 +236,7 @@ async function refreshMetrics() {
         row.append(td);
       }
     }
+    shownMetricsT = m.t;
     $("m-summary").textContent =
       `speed ${fmt(m.speed_m_s)} m/s · phase lag ${fmt(m.phase_lag, 2)} · ` +
       `means over the steps after ${m.since_s} s, at t = ${m.t.toFixed(1)} s`;
