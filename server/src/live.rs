@@ -1046,18 +1046,9 @@ mod tests {
         ]
     }
 
-    /// Every number of the observable state is finite (serde_json writes a NaN as null;
-    /// an observation has no optional field), and the run has not diverged.
+    /// Every number of the observable state is finite, and the run has not diverged.
     fn finite_and_not_diverged(lp: &Loop) -> bool {
-        fn finite(v: &serde_json::Value) -> bool {
-            match v {
-                serde_json::Value::Null => false,
-                serde_json::Value::Array(a) => a.iter().all(finite),
-                serde_json::Value::Object(m) => m.values().all(finite),
-                _ => true,
-            }
-        }
-        finite(&serde_json::to_value(lp.sim.observe()).unwrap())
+        lp.sim.observe().all_finite()
             && !matches!(
                 lp.sim.status(),
                 Status::Fallen {

@@ -265,6 +265,23 @@ pub struct Observation {
     pub neurons: Vec<f64>,
 }
 
+impl Observation {
+    /// Whether every number of it is finite. Read through its serialised form, so a field
+    /// added later is covered too (serde_json writes a NaN or an infinity as null, and an
+    /// observation has no optional field).
+    pub fn all_finite(&self) -> bool {
+        fn walk(v: &serde_json::Value) -> bool {
+            match v {
+                serde_json::Value::Null => false,
+                serde_json::Value::Array(a) => a.iter().all(walk),
+                serde_json::Value::Object(m) => m.values().all(walk),
+                _ => true,
+            }
+        }
+        serde_json::to_value(self).is_ok_and(|v| walk(&v))
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Force {
     body: String,

@@ -89,20 +89,6 @@ fn bad_inputs_are_refused_and_change_nothing() {
     assert!(!sim.fallen());
 }
 
-/// Every number of the observation is finite (serde_json writes a NaN as null, and an
-/// observation has no optional field).
-fn all_finite(o: &Observation) -> bool {
-    fn walk(v: &serde_json::Value) -> bool {
-        match v {
-            serde_json::Value::Null => false,
-            serde_json::Value::Array(a) => a.iter().all(walk),
-            serde_json::Value::Object(m) => m.values().all(walk),
-            _ => true,
-        }
-    }
-    walk(&serde_json::to_value(o).unwrap())
-}
-
 /// One accepted input at a point of the gait, on a walking model.
 #[derive(Debug, Clone, Copy)]
 enum Hit {
@@ -136,11 +122,11 @@ fn survives(set: &str, hit: Hit, at: f64) -> Result<Status, String> {
         }
         sim.step();
         // Every 10 ms (the fall check looks at the body's state at every step).
-        if (sim.step_count().is_multiple_of(20) || sim.fallen()) && !all_finite(&sim.observe()) {
+        if (sim.step_count().is_multiple_of(20) || sim.fallen()) && !sim.observe().all_finite() {
             return Err(format!("non-finite state at t = {}", sim.time()));
         }
     }
-    if !all_finite(&sim.observe()) {
+    if !sim.observe().all_finite() {
         return Err(format!("non-finite state at t = {}", sim.time()));
     }
     match sim.status() {
