@@ -454,7 +454,7 @@ struct ExperimentFile {
     #[serde(default)]
     sweep_psi: Option<Vec<f64>>,
     #[serde(default)]
-    perturbations: Vec<PushFile>,
+    perturbations: Vec<InputFile>,
     #[serde(default)]
     inputs: Vec<InputFile>,
 }
@@ -515,17 +515,48 @@ impl InputFile {
     }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PushFile {
-    t_s: f64,
-    body: String,
-    #[serde(default)]
-    impulse: Option<[f64; 2]>,
-    #[serde(default)]
-    force: Option<[f64; 2]>,
-    #[serde(default)]
-    duration_s: Option<f64>,
+/// The entries of `list` (the file's field `key`: `perturbations` or `inputs`) as timed
+/// inputs: each within [0, duration_s), sorted by time, and valid; errors name the entry's
+/// field. A perturbation is a push: it has a `body` and no other kind of input's fields.
+fn timed_inputs(
+    list: Vec<InputFile>,
+    key: &str,
+    duration_s: f64,
+) -> Result<Vec<TimedInput>, ParamError> {
+    let mut out: Vec<TimedInput> = Vec::new();
+    for (i, x) in list.into_iter().enumerate() {
+        let at = |field: &str| format!("{key}[{i}].{field}");
+        let err = |field: &str, message: &str| ParamError {
+            path: at(field),
+            message: message.into(),
+        };
+        if !(x.t_s.is_finite() && x.t_s >= 0.0 && x.t_s < duration_s) {
+            return Err(err("t_s", "must be in [0, duration_s)"));
+        }
+        if out.last().is_some_and(|q| x.t_s < q.t_s) {
+            return Err(err("t_s", &format!("{key} must be sorted by time")));
+        }
+        if key == "perturbations" {
+            let other = [
+                ("psi", x.psi.is_some()),
+                ("ramp_s", x.ramp_s.is_some()),
+                ("first_step", x.first_step.is_some()),
+            ];
+            if let Some((field, _)) = other.iter().find(|(_, given)| *given) {
+                return Err(err(
+                    field,
+                    "not a field of a perturbation (a push; see `inputs`)",
+                ));
+            }
+            if x.body.is_none() {
+                return Err(err("body", "missing: the body to push"));
+            }
+        }
+        let t_s = x.t_s;
+        let input = x.input().map_err(|e| err(e.field, &e.message))?;
+        out.push(TimedInput { t_s, input });
+    }
+    Ok(out)
 }
 
 fn default_params() -> serde_json::Value {
@@ -628,40 +659,18 @@ impl Experiment {
                 return fail("psi_schedule".into(), "missing (or give sweep_psi)".into())
             }
         };
-        let mut perturbations = Vec::new();
-        for (i, p) in f.perturbations.into_iter().enumerate() {
-            let at = |field: &str| format!("perturbations[{i}].{field}");
-            if !(p.t_s.is_finite() && p.t_s >= 0.0 && p.t_s < f.duration_s) {
-                return fail(at("t_s"), "must be in [0, duration_s)".into());
-            }
-            if perturbations
-                .last()
-                .is_some_and(|q: &TimedPush| p.t_s < q.t_s)
-            {
-                return fail(at("t_s"), "perturbations must be sorted by time".into());
-            }
-            let push = Push::from_fields(p.impulse, p.force, p.duration_s)
-                .and_then(|push| push.check(&p.body).map(|_| push))
-                .or_else(|e| fail(at(e.field), e.message))?;
-            perturbations.push(TimedPush {
-                t_s: p.t_s,
-                body: p.body,
-                push,
-            });
-        }
-        let mut inputs: Vec<TimedInput> = Vec::new();
-        for (i, x) in f.inputs.into_iter().enumerate() {
-            let at = |field: &str| format!("inputs[{i}].{field}");
-            if !(x.t_s.is_finite() && x.t_s >= 0.0 && x.t_s < f.duration_s) {
-                return fail(at("t_s"), "must be in [0, duration_s)".into());
-            }
-            if inputs.last().is_some_and(|q| x.t_s < q.t_s) {
-                return fail(at("t_s"), "inputs must be sorted by time".into());
-            }
-            let t_s = x.t_s;
-            let input = x.input().or_else(|e| fail(at(e.field), e.message))?;
-            inputs.push(TimedInput { t_s, input });
-        }
+        let perturbations = timed_inputs(f.perturbations, "perturbations", f.duration_s)?
+            .into_iter()
+            .map(|x| match x.input {
+                Input::Push { body, push } => TimedPush {
+                    t_s: x.t_s,
+                    body,
+                    push,
+                },
+                _ => unreachable!("a perturbation is a push (checked)"),
+            })
+            .collect();
+        let inputs = timed_inputs(f.inputs, "inputs", f.duration_s)?;
         Ok(Experiment {
             name: f.name,
             version: f.version,
@@ -867,6 +876,8 @@ mod tests {
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 11, "body": "pelvis", "impulse": [0.1, 0]}}]}}"#), "perturbations[0].t_s"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 2, "body": "pelvis", "impulse": [0.1, 0]}}, {{"t_s": 1, "body": "spine", "impulse": [0.1, 0]}}]}}"#), "perturbations[1].t_s"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "body": "pelvis", "impulse": [0.1, 0], "when": 3}}]}}"#), "perturbations[0].when"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "body": "pelvis", "psi": 0.3}}]}}"#), "perturbations[0].psi"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "perturbations": [{{"t_s": 1, "impulse": [0.1, 0]}}]}}"#), "perturbations[0].body"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "psi": 2}}]}}"#), "inputs[0].psi"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "psi": 0.2, "ramp_s": -1}}]}}"#), "inputs[0].ramp_s"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "inputs": [{{"t_s": 1, "first_step": "middle"}}]}}"#), "inputs[0].first_step"),
