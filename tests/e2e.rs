@@ -759,9 +759,19 @@ fn a_live_session_replays_from_its_command_log() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A table's column by name, as its Arrow array type.
+fn column<A: Clone + 'static>(b: &arrow_array::RecordBatch, name: &str) -> A {
+    b.column_by_name(name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+        .as_any()
+        .downcast_ref::<A>()
+        .unwrap_or_else(|| panic!("{name}: another type"))
+        .clone()
+}
+
 #[test]
 fn traces_and_steps_as_tables_agree_with_the_run() {
-    use arrow_array::{Array, Float64Array, StringArray, UInt64Array};
+    use arrow_array::{Float64Array, StringArray, UInt64Array};
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     let dir = temp_dir("tables");
     let (trace, steps, steps_csv) = (
@@ -811,22 +821,8 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
         "{:?}",
         schema.fields().iter().map(|f| f.name()).collect::<Vec<_>>()
     );
-    let col = |name: &str| {
-        t.column_by_name(name)
-            .unwrap()
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .unwrap()
-            .clone()
-    };
-    let (time, x) = (col("t"), col("support_x"));
-    let steps_col = t
-        .column_by_name("step")
-        .unwrap()
-        .as_any()
-        .downcast_ref::<UInt64Array>()
-        .unwrap()
-        .clone();
+    let (time, x): (Float64Array, Float64Array) = (column(&t, "t"), column(&t, "support_x"));
+    let steps_col: UInt64Array = column(&t, "step");
     assert_eq!(
         steps_col.value(t.num_rows() - 1),
         run["steps_simulated"].as_u64().unwrap()
@@ -846,22 +842,12 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
     );
     // The steps table: the run's per-leg means over the steps in its window.
     let (_, s) = read(&steps);
-    let leg = s
-        .column_by_name("leg")
-        .unwrap()
-        .as_any()
-        .downcast_ref::<StringArray>()
-        .unwrap()
-        .clone();
-    let scol = |name: &str| {
-        s.column_by_name(name)
-            .unwrap()
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .unwrap()
-            .clone()
-    };
-    let (start, stance, period) = (scol("t_start"), scol("stance"), scol("period"));
+    let leg: StringArray = column(&s, "leg");
+    let (start, stance, period): (Float64Array, Float64Array, Float64Array) = (
+        column(&s, "t_start"),
+        column(&s, "stance"),
+        column(&s, "period"),
+    );
     for l in ["left", "right"] {
         let within: Vec<usize> = (0..s.num_rows())
             .filter(|&i| {

@@ -578,23 +578,21 @@ fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
         table.write(path)?;
         eprintln!("felis: wrote {} steps to {}", table.rows(), path.display());
     }
-    print_runs(&[t], a.common.json)
+    print_run(t, a.common.json)
 }
 
 /// One run: its JSON object, or the table.
-fn print_runs(t: &[Timed], json: bool) -> Result<()> {
+fn print_run(t: Timed, json: bool) -> Result<()> {
     if json {
-        for t in t {
-            println!("{}", serde_json::to_string_pretty(t)?);
-        }
+        println!("{}", serde_json::to_string_pretty(&t)?);
     } else {
-        print_table(t);
+        print_table(&[t]);
     }
     Ok(())
 }
 
 /// Several runs: a JSON array, or the table.
-fn print_runs_as(runs: &[Timed], json: bool) -> Result<()> {
+fn print_runs(runs: &[Timed], json: bool) -> Result<()> {
     if json {
         println!("{}", serde_json::to_string_pretty(runs)?);
     } else {
@@ -1002,7 +1000,7 @@ fn main() -> Result<()> {
             let p = run_protocol(&a)?;
             let params = a.common.set.apply(load_params(&a.common.params)?)?;
             let (_, t) = timed_run(params, &a.common.set.set, a.common.dt, &p, |_, _| {})?;
-            print_runs(&[t], a.common.json)?;
+            print_run(t, a.common.json)?;
         }
         Cmd::Sweep(a) => {
             let base = load_params(&a.common.params)?;
@@ -1038,7 +1036,7 @@ fn main() -> Result<()> {
                 .collect::<Result<_>>()?;
             bar.finish_and_clear();
             if !a.lines {
-                print_runs_as(&runs, a.common.json)?;
+                print_runs(&runs, a.common.json)?;
             }
         }
         Cmd::Bench(a) if a.live => bench::live(&load_params(&a.params)?, a.psi, a.duration)?,
