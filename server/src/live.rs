@@ -624,17 +624,7 @@ impl Loop {
     fn apply(&mut self, cmd: Command) -> Reply {
         let step = self.sim.step_count();
         match cmd {
-            Command::Input(input) => {
-                self.sim.apply(&input)?;
-                match &input {
-                    Input::FirstStep { .. } => self.evoked = true,
-                    Input::Push { body, push } => {
-                        self.perturbation = Some(self.applied(body.clone(), *push))
-                    }
-                    Input::Psi { .. } => {}
-                }
-                self.session.record(step, input);
-            }
+            Command::Input(input) => self.input(input)?,
             Command::Pause => self.paused = true,
             Command::Resume => {
                 self.paused = false;
@@ -689,6 +679,20 @@ impl Loop {
         Ok(step)
     }
 
+    /// Apply an input now, and log it in the session at this step.
+    fn input(&mut self, input: Input) -> Result<(), InputError> {
+        self.sim.apply(&input)?;
+        match &input {
+            Input::FirstStep { .. } => self.evoked = true,
+            Input::Push { body, push } => {
+                self.perturbation = Some(self.applied(body.clone(), *push))
+            }
+            Input::Psi { .. } => {}
+        }
+        self.session.record(self.sim.step_count(), input);
+        Ok(())
+    }
+
     fn applied(&self, body: String, push: Push) -> Perturbation {
         let (kind, vector, duration_s) = match push {
             Push::Impulse { impulse } => ("impulse", impulse, None),
@@ -735,13 +739,10 @@ impl Loop {
         for _ in 0..n {
             if let Some(at) = self.auto_start_s {
                 if !self.evoked && self.sim.time() >= at {
-                    let input = Input::FirstStep {
-                        first_step: Leg::Left,
-                    };
                     // Accepted by construction.
-                    let _ = self.sim.apply(&input);
-                    self.session.record(self.sim.step_count(), input);
-                    self.evoked = true;
+                    let _ = self.input(Input::FirstStep {
+                        first_step: Leg::Left,
+                    });
                 }
             }
             let evs = self.sim.step();
