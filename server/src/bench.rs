@@ -121,8 +121,6 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(&l) - t0);
     server_rt.shutdown_timeout(std::time::Duration::from_secs(1));
     stop(l, h);
-    lat.sort_by(f64::total_cmp);
-    let pct = |q: f64| percentile(&lat, q);
     // 2. Throughput at rate max, without and with logging.
     let rtf = |logging: bool| -> Result<f64> {
         let (l, h) = start(live::Rate::Max, logging, "max")?;
@@ -144,7 +142,7 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
                 "wall_s": wall, "sim_s": sim, "sim_over_wall": sim / wall,
                 "error_percent": 100.0 * (sim / wall - 1.0),
             },
-            "http_command_latency_ms": {"n": lat.len(), "p50": pct(0.5), "p99": pct(0.99), "max": lat[lat.len() - 1]},
+            "http_command_latency_ms": latency_json(lat, wall),
             "rate_max_realtime_factor": {"no_logging": max_plain, "streaming_and_recording": max_logged},
         })
     );
@@ -245,7 +243,7 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
     std::thread::sleep(Duration::from_millis(1500));
     let rss0 = rss_kb();
     let deadline = Instant::now() + Duration::from_secs_f64(secs);
-    let get = format!("GET /api/state HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+    let get = raw(addr, "GET", "/api/state", "");
     let pollers: Vec<_> = (0..POLLERS)
         .map(|_| {
             let get = get.clone();
