@@ -823,12 +823,15 @@ pub struct Finding {
     pub bears_on: &'static [&'static str],
 }
 
-/// The objective terms each shipped set was searched with: `swing_floor` and `aep_floor`
-/// are the step-quality terms (swing >= 0.12 s, AEP >= +2 cm), `cat` the Halbertsma fits
-/// (and `short_period`, its shortest cycle). docs/tuning.md and each set's search report.
-const SEARCH_OBJECTIVES: &[(&str, &[&str])] = &[
+/// The objective terms each shipped set was searched with, and the search: `swing_floor`
+/// and `aep_floor` are the step-quality terms (swing >= 0.12 s, AEP >= +2 cm), `cat` the
+/// Halbertsma fits (and `short_period`, its shortest cycle), `swing_height` the toe's
+/// height at the swing's peak. Only terms that bear on a finding, or on held-out data,
+/// are listed. docs/tuning.md and each set's search report.
+const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
     (
         "tuned",
+        "an evolution strategy before felis tune, docs/tuning.md",
         &[
             "alternation",
             "speed",
@@ -839,6 +842,7 @@ const SEARCH_OBJECTIVES: &[(&str, &[&str])] = &[
     ),
     (
         "spec-tuned-s1",
+        "tune/space.json",
         &[
             "alternation",
             "speed",
@@ -850,6 +854,7 @@ const SEARCH_OBJECTIVES: &[(&str, &[&str])] = &[
     ),
     (
         "spec-tuned-w1",
+        "tune/space-walk.json",
         &[
             "alternation",
             "speed",
@@ -862,6 +867,7 @@ const SEARCH_OBJECTIVES: &[(&str, &[&str])] = &[
     ),
     (
         "physio-p1",
+        "tune/space-physio.json",
         &[
             "alternation",
             "speed",
@@ -870,11 +876,35 @@ const SEARCH_OBJECTIVES: &[(&str, &[&str])] = &[
             "psi_steps",
         ],
     ),
+    (
+        "physio-p3",
+        "tune/space-physio3.json, the objective of tune/space-physio2.json",
+        &[
+            "alternation",
+            "speed",
+            "monotonic",
+            "robustness",
+            "psi_steps",
+            "swing_height",
+        ],
+    ),
 ];
+
+/// What each shipped set's search fitted, for results.md.
+fn search_objectives_text() -> String {
+    let sets: Vec<String> = SEARCH_OBJECTIVES
+        .iter()
+        .map(|(set, search, parts)| format!("`{set}` ({search}): {}", parts.join(", ")))
+        .collect();
+    format!(
+        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), and the toe's swing height for `physio-p3` (`swing_height`); no search of the `physio` sets weighs the study's trends or cat data.\n",
+        sets.join("; ")
+    )
+}
 
 /// Whether a finding was fitted by the search that made `set`, or emerged (held out).
 pub fn basis(set: &str, f: &Finding) -> String {
-    let Some((_, parts)) = SEARCH_OBJECTIVES.iter().find(|(n, _)| *n == set) else {
+    let Some((_, _, parts)) = SEARCH_OBJECTIVES.iter().find(|(n, _, _)| *n == set) else {
         return "unknown (no record of the search that made this set)".into();
     };
     let fitted: Vec<&str> = f
@@ -1364,7 +1394,8 @@ fn markdown(
             basis(sweep.first().map_or("", |x| x.report.params.as_str()), f)
         );
     }
-    let _ = writeln!(m, "\n## Sweep (Figs. 11-14)\n\n{}\n", r.sweep.0.description);
+    let _ = writeln!(m, "\n{}", search_objectives_text());
+    let _ = writeln!(m, "## Sweep (Figs. 11-14)\n\n{}\n", r.sweep.0.description);
     let _ = writeln!(
         m,
         "| Psi | speed (m/s) | phase lag | steps L/R | stance (s) | swing (s) | period (s) | duty | AEP (cm) | PEP (cm) | cat stance at this T (s) | cat swing (s) | fell at (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
