@@ -12,6 +12,7 @@ mod live;
 mod plot;
 mod report;
 mod rerun_log;
+mod slurm;
 mod table;
 mod tune;
 mod web;
@@ -138,6 +139,42 @@ struct Common {
     json: bool,
     #[command(flatten)]
     set: SetArgs,
+}
+
+impl Common {
+    /// The `felis run` arguments of one run at `psi` with the overrides `set` (which
+    /// include this command's own `--set`): the same run as a sweep point.
+    fn run_args(&self, psi: f64, set: &SetArgs) -> Vec<String> {
+        let leg = self
+            .first_leg
+            .to_possible_value()
+            .expect("every leg has a name");
+        let mut v: Vec<String> = [
+            "run",
+            "--params",
+            &self.params,
+            "--psi",
+            &psi.to_string(),
+            "--duration",
+            &self.duration.to_string(),
+            "--warmup",
+            &self.warmup.to_string(),
+            "--first-leg",
+            leg.get_name(),
+            "--first-step-at",
+            &self.first_step_at.to_string(),
+            "--json",
+        ]
+        .map(String::from)
+        .to_vec();
+        if let Some(dt) = self.dt {
+            v.extend(["--dt".into(), dt.to_string()]);
+        }
+        for s in &set.set {
+            v.extend(["--set".into(), s.clone()]);
+        }
+        v
+    }
 }
 
 /// Parameter overrides from the command line.
@@ -314,6 +351,8 @@ struct SweepArgs {
     lines: bool,
     #[command(flatten)]
     common: Common,
+    #[command(flatten)]
+    executor: slurm::ExecutorArgs,
 }
 
 #[derive(Args)]
@@ -342,6 +381,8 @@ struct TuneArgs {
     /// No progress bar; one line per generation on stderr.
     #[arg(long)]
     quiet: bool,
+    #[command(flatten)]
+    executor: slurm::ExecutorArgs,
 }
 
 #[derive(Args)]
@@ -870,6 +911,79 @@ fn grid_points(a: &SweepArgs, base: &ParamSet) -> Result<Vec<(f64, SetArgs)>> {
         .collect())
 }
 
+/// `felis sweep`: every point of the grid, in parallel on this machine's cores.
+fn sweep(a: SweepArgs) -> Result<()> {
+    let base = load_params(&a.common.params)?;
+    let points = grid_points(&a, &base)?;
+    if let Some(cluster) = slurm::Slurm::of(&a.executor, std::path::Path::new("felis-slurm"))? {
+        return sweep_on_cluster(&cluster, &a, &points);
+    }
+    let bar = if a.lines {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new((points.len() as f64 * a.common.duration) as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} simulated s ({eta} left)")
+            .expect("valid template"),
+    );
+    let runs: Vec<Timed> = points
+        .par_iter()
+        .map(|(psi, set)| {
+            let p = protocol(&a.common, vec![(0.0, *psi)])?;
+            let mut last = 0.0;
+            let params = set.apply(base.clone())?;
+            let (_, t) = timed_run(params, &set.set, a.common.dt, &p, |sim, _| {
+                if sim.time() - last >= 1.0 {
+                    last = sim.time();
+                    bar.inc(1);
+                }
+            })?;
+            if a.lines {
+                println!("{}", serde_json::to_string(&t)?);
+            }
+            Ok(t)
+        })
+        .collect::<Result<_>>()?;
+    bar.finish_and_clear();
+    if !a.lines {
+        print_runs(&runs, a.common.json)?;
+    }
+    Ok(())
+}
+
+/// `felis sweep --executor slurm`: one `felis run` task per point; each run's JSON is
+/// printed as the task wrote it (its provenance names that task's command line).
+fn sweep_on_cluster(
+    cluster: &slurm::Slurm,
+    a: &SweepArgs,
+    points: &[(f64, SetArgs)],
+) -> Result<()> {
+    if !(a.lines || a.common.json) {
+        bail!("--executor slurm prints the runs' JSON: give --json or --lines");
+    }
+    let tasks: Vec<Vec<String>> = points
+        .iter()
+        .map(|(psi, set)| a.common.run_args(*psi, set))
+        .collect();
+    let dir = cluster.folder("sweep")?;
+    let runs = cluster.run(&dir, "sweep", &tasks, |text| {
+        let v: serde_json::Value = serde_json::from_str(text)?;
+        if !v["steps_simulated"].is_u64() {
+            bail!("not a run report");
+        }
+        Ok(v)
+    })?;
+    if a.lines {
+        for r in &runs {
+            println!("{}", serde_json::to_string(r)?);
+        }
+    } else {
+        println!("{}", serde_json::to_string_pretty(&runs)?);
+    }
+    Ok(())
+}
+
 /// When `felis serve` evokes the first step by itself (simulated s): the same early start
 /// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the
 /// stance synergy has pushed both legs back by then.)
@@ -1002,43 +1116,7 @@ fn main() -> Result<()> {
             let (_, t) = timed_run(params, &a.common.set.set, a.common.dt, &p, |_, _| {})?;
             print_run(t, a.common.json)?;
         }
-        Cmd::Sweep(a) => {
-            let base = load_params(&a.common.params)?;
-            let points = grid_points(&a, &base)?;
-            let bar = if a.lines {
-                indicatif::ProgressBar::hidden()
-            } else {
-                indicatif::ProgressBar::new((points.len() as f64 * a.common.duration) as u64)
-            };
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:40} {pos}/{len} simulated s ({eta} left)",
-                )
-                .expect("valid template"),
-            );
-            let runs: Vec<Timed> = points
-                .par_iter()
-                .map(|(psi, set)| {
-                    let p = protocol(&a.common, vec![(0.0, *psi)])?;
-                    let mut last = 0.0;
-                    let params = set.apply(base.clone())?;
-                    let (_, t) = timed_run(params, &set.set, a.common.dt, &p, |sim, _| {
-                        if sim.time() - last >= 1.0 {
-                            last = sim.time();
-                            bar.inc(1);
-                        }
-                    })?;
-                    if a.lines {
-                        println!("{}", serde_json::to_string(&t)?);
-                    }
-                    Ok(t)
-                })
-                .collect::<Result<_>>()?;
-            bar.finish_and_clear();
-            if !a.lines {
-                print_runs(&runs, a.common.json)?;
-            }
-        }
+        Cmd::Sweep(a) => sweep(a)?,
         Cmd::Bench(a) if a.live => bench::live(&load_params(&a.params)?, a.psi, a.duration)?,
         Cmd::Bench(a) if a.load => bench::load(&load_params(&a.params)?, a.psi, a.duration)?,
         Cmd::Bench(a) if a.convergence => {
@@ -1075,6 +1153,7 @@ fn main() -> Result<()> {
             out: a.out.context("--out is required")?,
             resume: a.resume,
             quiet: a.quiet,
+            executor: a.executor,
         })?,
         Cmd::Robustness(a) => robustness(a)?,
         Cmd::Accept { params, json } => {

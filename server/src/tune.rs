@@ -10,6 +10,7 @@
 
 use crate::cmaes::{self, Cmaes};
 use crate::report::{cat, STUDY_PSI, STUDY_SPEED};
+use crate::slurm;
 use anyhow::{bail, Context, Result};
 use felis_sim::experiment::{self, Protocol};
 use felis_sim::params::{parse_json, Source, P};
@@ -873,19 +874,23 @@ impl Checkpoint {
 }
 
 /// Run generations until the next would exceed `budget` evaluations. `eval` maps a
-/// candidate (search coordinates, unclamped) to its evaluation; candidates are evaluated
-/// in parallel and gathered in order, so the result does not depend on thread timing.
-/// `after` sees the checkpoint after every generation (to save it, show progress).
+/// generation's number and its candidates (search coordinates, unclamped) to their
+/// evaluations in candidate order ([`on_cores`], or a cluster's job array), so the result
+/// does not depend on where or in what order they ran. `after` sees the checkpoint after
+/// every generation (to save it, show progress).
 pub fn search(
     ck: &mut Checkpoint,
     budget: usize,
-    eval: impl Fn(&[f64]) -> Result<Evaluation> + Sync,
+    mut eval: impl FnMut(u64, &[Vec<f64>]) -> Result<Vec<Evaluation>>,
     mut after: impl FnMut(&Checkpoint) -> Result<()>,
 ) -> Result<()> {
     let mut es = Cmaes::from_state(ck.es.clone());
     while ck.evaluations + es.k.lambda <= budget {
         let xs = es.ask();
-        let evals: Vec<Evaluation> = xs.par_iter().map(|x| eval(x)).collect::<Result<_>>()?;
+        let evals = eval(es.state.generation + 1, &xs)?;
+        if evals.len() != xs.len() {
+            bail!("{} evaluations for {} candidates", evals.len(), xs.len());
+        }
         let fs: Vec<f64> = evals.iter().map(|e| e.parts.total).collect();
         es.tell(&xs, &fs);
         ck.evaluations += xs.len();
@@ -912,13 +917,64 @@ pub fn search(
     Ok(())
 }
 
-/// The objective of a candidate point: its clamped set's runs plus the bounds penalty.
-fn eval_point(space: &Space, u: &[f64]) -> Result<Evaluation> {
-    let set = space.params(&space.values(u), None)?;
-    let mut e = evaluate(&set, &space.objective)?;
+/// A generation evaluated on this machine's cores, gathered in candidate order.
+pub fn on_cores(
+    eval: impl Fn(&[f64]) -> Result<Evaluation> + Sync,
+) -> impl FnMut(u64, &[Vec<f64>]) -> Result<Vec<Evaluation>> {
+    move |_, xs| xs.par_iter().map(|x| eval(x)).collect()
+}
+
+/// A candidate's parameter set: its values clamped into the box.
+fn candidate(space: &Space, u: &[f64]) -> Result<ParamSet> {
+    space.params(&space.values(u), None)
+}
+
+/// A candidate's objective: its set's evaluation plus the bounds penalty of its point.
+fn with_bounds(space: &Space, u: &[f64], mut e: Evaluation) -> Evaluation {
     e.parts.bounds = space.objective.weights.bounds * outside(u);
     e.parts.sum();
-    Ok(e)
+    e
+}
+
+fn eval_point(space: &Space, u: &[f64]) -> Result<Evaluation> {
+    Ok(with_bounds(
+        space,
+        u,
+        evaluate(&candidate(space, u)?, &space.objective)?,
+    ))
+}
+
+/// A generation as a Slurm job array: each candidate's set is written to the work folder
+/// and evaluated by `felis tune [--space S] --evaluate FILE` (the same function as
+/// [`eval_point`] runs here; the numbers come back exactly through JSON).
+fn on_cluster(
+    slurm: &slurm::Slurm,
+    space: &Space,
+    space_file: Option<&Path>,
+    generation: u64,
+    xs: &[Vec<f64>],
+) -> Result<Vec<Evaluation>> {
+    let dir = slurm.folder(&format!("gen-{generation:04}"))?;
+    let mut tasks = Vec::new();
+    for (i, u) in xs.iter().enumerate() {
+        let file = dir.join(format!("candidate-{i}.json"));
+        std::fs::write(&file, candidate(space, u)?.to_json())
+            .with_context(|| format!("writing {}", file.display()))?;
+        let mut t = vec!["tune".to_string()];
+        if let Some(s) = space_file {
+            t.extend(["--space".into(), s.display().to_string()]);
+        }
+        t.extend(["--evaluate".into(), file.display().to_string()]);
+        tasks.push(t);
+    }
+    let evals = slurm.run(&dir, &format!("tune-gen-{generation}"), &tasks, |text| {
+        parse_json::<Evaluation>(text).map_err(|e| anyhow::anyhow!("{e}"))
+    })?;
+    Ok(evals
+        .into_iter()
+        .zip(xs)
+        .map(|(e, u)| with_bounds(space, u, e))
+        .collect())
 }
 
 /// Six significant digits: enough for the model, short in the file.
@@ -935,6 +991,7 @@ pub struct Args {
     pub out: PathBuf,
     pub resume: bool,
     pub quiet: bool,
+    pub executor: slurm::ExecutorArgs,
 }
 
 pub fn checkpoint_path(out: &Path) -> PathBuf {
@@ -1011,13 +1068,23 @@ pub fn run(a: &Args) -> Result<()> {
         format!("gen {} best {:.2} ({parts})", ck.es.generation, ck.best.f)
     };
     bar.set_message(message(&ck));
+    // The work folder of a cluster search: beside the output, like its checkpoint.
+    let cluster = slurm::Slurm::of(&a.executor, &a.out.with_extension("slurm"))?;
+    let space_file = match &a.space {
+        Some(p) => Some(std::fs::canonicalize(p).with_context(|| format!("{}", p.display()))?),
+        None => None,
+    };
+    let mut local = on_cores(|u| {
+        let e = eval_point(&space, u);
+        bar.inc(1);
+        e
+    });
     search(
         &mut ck,
         a.budget,
-        |u| {
-            let e = eval_point(&space, u);
-            bar.inc(1);
-            e
+        |generation, xs| match &cluster {
+            Some(c) => on_cluster(c, &space, space_file.as_deref(), generation, xs),
+            None => local(generation, xs),
         },
         |ck| {
             bar.set_position(ck.evaluations as u64);
@@ -1491,7 +1558,7 @@ mod tests {
         let budget = 30 * Cmaes::new(&space.start(), space.sigma0, None, 5).k.lambda;
         // Uninterrupted.
         let mut straight = Checkpoint::new(&space, 5, start.clone());
-        search(&mut straight, budget, sphere, |_| Ok(())).unwrap();
+        search(&mut straight, budget, on_cores(sphere), |_| Ok(())).unwrap();
         assert_eq!(straight.es.generation, 30);
         assert!(
             straight.best.f < 0.5 * start.parts.total,
@@ -1501,7 +1568,7 @@ mod tests {
         );
         // Stopped after 12 generations (as by Ctrl-C after its checkpoint), then resumed.
         let mut first = Checkpoint::new(&space, 5, start.clone());
-        search(&mut first, budget, sphere, |ck| {
+        search(&mut first, budget, on_cores(sphere), |ck| {
             ck.write(&path)?;
             if ck.es.generation == 12 {
                 bail!("interrupted");
@@ -1511,7 +1578,7 @@ mod tests {
         .unwrap_err();
         let mut resumed = Checkpoint::read(&path, &space, 5).unwrap();
         assert_eq!(resumed.es.generation, 12);
-        search(&mut resumed, budget, sphere, |_| Ok(())).unwrap();
+        search(&mut resumed, budget, on_cores(sphere), |_| Ok(())).unwrap();
         // The search state and the best point are exact through JSON; the displayed
         // figures (parts, history) are plain JSON numbers, equal to the digits shown.
         assert_eq!(resumed.es, straight.es);

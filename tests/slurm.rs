@@ -1,0 +1,312 @@
+//! Tuning and sweeps through a real Slurm: the one-node cluster of
+//! `tests/slurm/cluster.sh` (which `.ci/run` starts). A search and a sweep on the cluster
+//! must equal the same work on this machine's cores; a killed task is retried; a task
+//! that always fails is reported without hanging the driver or harming the checkpoint.
+use serde_json::Value;
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The cluster's configuration: `SLURM_CONF`, or the one `tests/slurm/cluster.sh` writes.
+fn slurm_conf() -> String {
+    let conf = std::env::var("SLURM_CONF").unwrap_or_else(|_| {
+        let dir = std::env::var("FELIS_SLURM_DIR").unwrap_or_else(|_| "/tmp/felis-slurm".into());
+        format!("{dir}/slurm.conf")
+    });
+    let ok = Command::new("sinfo")
+        .args(["-h", "-o", "%t"])
+        .env("SLURM_CONF", &conf)
+        .output()
+        .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("idle"));
+    assert!(
+        ok,
+        "no idle Slurm node with SLURM_CONF={conf}: start the one-node cluster with \
+         `bash tests/slurm/cluster.sh start` (as root, after `apt-get install slurm-wlm munge`; \
+         .ci/run does both)"
+    );
+    conf
+}
+
+/// `felis ARGS` with the cluster's configuration, killed if it runs over `limit`.
+fn felis_within(args: &[String], limit: Duration) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args(args)
+        .env("SLURM_CONF", slurm_conf())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run felis");
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            panic!("felis {} ran over {limit:?}", args.join(" "));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn ok(out: Output) -> Output {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn args(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
+fn path(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
+/// The tiny search space of the e2e tune test: two free values, two 1.5 s runs.
+fn tiny_space(dir: &Path) -> PathBuf {
+    let space = dir.join("space.json");
+    std::fs::write(
+        &space,
+        r#"{"base": "spec", "objective": {"psi": [0.1, 0.3], "duration_s": 1.5, "window_start_s": 0.5},
+            "free": [{"path": "body.muscles.VL.fmax", "lo": 140, "hi": 370, "scale": "log"},
+                     {"path": "body.joints.limits_deg.knee.extend", "lo": 45, "hi": 75}]}"#,
+    )
+    .unwrap();
+    space
+}
+
+fn tune_args(space: &Path, out: &Path, budget: &str, extra: &[&str]) -> Vec<String> {
+    let mut a = args(&["tune", "--space", &path(space), "--budget", budget]);
+    a.extend(args(&["--seed", "3", "--out", &path(out), "--quiet"]));
+    a.extend(args(extra));
+    a
+}
+
+/// What a search leaves: the set, the checkpoint, and the report without its wall time.
+fn search_result(out: &Path) -> (String, String, Value) {
+    let read = |p: PathBuf| std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p:?}: {e}"));
+    let mut report: Value = serde_json::from_str(&read(out.with_extension("report.json"))).unwrap();
+    report.as_object_mut().unwrap().remove("wall_s");
+    (
+        read(out.to_path_buf()),
+        read(out.with_extension("checkpoint.json")),
+        report,
+    )
+}
+
+#[test]
+fn a_search_on_slurm_equals_the_local_search_bit_for_bit() {
+    let dir = temp_dir("slurm-tune");
+    let space = tiny_space(&dir);
+    let (local, cluster) = (dir.join("local/t.json"), dir.join("cluster/t.json"));
+    let minutes = Duration::from_secs(600);
+    ok(felis_within(&tune_args(&space, &local, "12", &[]), minutes));
+    let out = ok(felis_within(
+        &tune_args(
+            &space,
+            &cluster,
+            "12",
+            &["--executor", "slurm", "--slurm-array-size", "2"],
+        ),
+        minutes,
+    ));
+    // Two generations of six candidates, each a job array on the cluster.
+    for g in ["gen-0001", "gen-0002"] {
+        let d = dir.join("cluster/t.slurm").join(g);
+        assert!(d.join("job.sh").is_file(), "{d:?}");
+        for i in 0..6 {
+            assert!(d.join(format!("candidate-{i}.json")).is_file());
+            assert!(d.join(format!("task-{i}.out")).is_file());
+        }
+    }
+    let (a, b) = (search_result(&local), search_result(&cluster));
+    assert_eq!(a.0, b.0, "the tuned sets differ");
+    assert_eq!(a.1, b.1, "the checkpoints differ");
+    assert_eq!(a.2, b.2, "the reports differ");
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(!log.contains("resubmitting"), "{log}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A run's JSON without what depends on where and how fast it ran.
+fn figures_of(mut run: Value) -> Value {
+    let o = run.as_object_mut().unwrap();
+    o.remove("wall_s");
+    o.remove("realtime_factor");
+    o["provenance"]
+        .as_object_mut()
+        .unwrap()
+        .remove("command_line");
+    run
+}
+
+fn sweep_args(psi: &str, duration: &str, extra: &[&str]) -> Vec<String> {
+    let mut a = args(&[
+        "sweep",
+        "--psi",
+        psi,
+        "--duration",
+        duration,
+        "--warmup",
+        "1",
+    ]);
+    a.extend(args(&["--set", "sim.fall.stall_s=1.4", "--json"]));
+    a.extend(args(extra));
+    a
+}
+
+fn runs(out: &Output) -> Vec<Value> {
+    let v: Value = serde_json::from_slice(&out.stdout).expect("a JSON array of runs");
+    v.as_array()
+        .unwrap()
+        .iter()
+        .cloned()
+        .map(figures_of)
+        .collect()
+}
+
+#[test]
+fn a_sweep_on_slurm_equals_the_local_sweep() {
+    let dir = temp_dir("slurm-sweep");
+    let limit = Duration::from_secs(600);
+    let local = ok(felis_within(&sweep_args("0.1:0.25:0.05", "3", &[]), limit));
+    let on_slurm = ok(felis_within(
+        &sweep_args(
+            "0.1:0.25:0.05",
+            "3",
+            &["--executor", "slurm", "--slurm-dir", &path(&dir)],
+        ),
+        limit,
+    ));
+    let (a, b) = (runs(&local), runs(&on_slurm));
+    assert_eq!(a.len(), 4);
+    assert_eq!(a, b);
+    // Each run says which task made it.
+    let v: Value = serde_json::from_slice(&on_slurm.stdout).unwrap();
+    let cl = v[2]["provenance"]["command_line"].as_array().unwrap();
+    assert_eq!(cl[1], "run");
+    assert!(cl.iter().any(|a| a == "0.2"), "{cl:?}");
+    // A sweep on the cluster prints JSON: the table is refused up front.
+    let out = felis_within(
+        &args(&["sweep", "--psi", "0.1:0.1:0.1", "--executor", "slurm"]),
+        limit,
+    );
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("give --json or --lines"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The pids of running `felis run` processes whose arguments include `marker`.
+fn tasks_with(marker: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args.get(1).is_some_and(|a| a == "run") && args.iter().any(|a| a == marker) {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+#[test]
+fn a_task_killed_mid_run_is_retried_and_the_sweep_still_equals_the_local_one() {
+    let dir = temp_dir("slurm-kill");
+    // A marker value only this test's runs carry, to find its task among the others.
+    let marker = "sim.fall.stall_s=1.47";
+    let sweep = |extra: &[&str]| {
+        let mut a = args(&["sweep", "--psi", "0.15:0.2:0.05", "--duration", "12"]);
+        a.extend(args(&["--set", marker, "--json"]));
+        a.extend(args(extra));
+        a
+    };
+    let driver = {
+        let a = sweep(&["--executor", "slurm", "--slurm-dir", &path(&dir)]);
+        std::thread::spawn(move || felis_within(&a, Duration::from_secs(600)))
+    };
+    // Kill the first task seen running, once.
+    let t0 = Instant::now();
+    let killed = loop {
+        if let Some(pid) = tasks_with(marker).first() {
+            std::thread::sleep(Duration::from_millis(300));
+            let st = Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status();
+            break st.unwrap().success();
+        }
+        assert!(t0.elapsed() < Duration::from_secs(300), "no task started");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(killed, "the task ended before it could be killed");
+    let out = ok(driver.join().unwrap());
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        log.contains("of 2 tasks left no result") && log.contains("resubmitting (retry 1 of 2)"),
+        "{log}"
+    );
+    let local = ok(felis_within(&sweep(&[]), Duration::from_secs(600)));
+    assert_eq!(runs(&local), runs(&out));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_task_that_always_fails_is_reported_and_leaves_the_checkpoint_resumable() {
+    let dir = temp_dir("slurm-fail");
+    let space = tiny_space(&dir);
+    let out = dir.join("t.json");
+    // Every task runs a "felis" that fails at once: the first generation cannot finish.
+    let broken = felis_within(
+        &tune_args(
+            &space,
+            &out,
+            "12",
+            &[
+                "--executor",
+                "slurm",
+                "--slurm-felis",
+                "/bin/false",
+                "--slurm-retries",
+                "1",
+            ],
+        ),
+        Duration::from_secs(300),
+    );
+    assert!(!broken.status.success());
+    let log = String::from_utf8_lossy(&broken.stderr);
+    assert!(
+        log.contains("tune-gen-1: 6 of 6 tasks failed after 2 attempts"),
+        "{log}"
+    );
+    assert!(log.contains("task-0.attempt-1.log"), "{log}");
+    // The checkpoint still holds the start (generation 0) and the search resumes from it
+    // to the same result as an uninterrupted local search.
+    let ck: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.with_extension("checkpoint.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(ck["es"]["generation"], 0);
+    ok(felis_within(
+        &tune_args(&space, &out, "12", &["--resume", "--executor", "slurm"]),
+        Duration::from_secs(600),
+    ));
+    let local = dir.join("local/t.json");
+    ok(felis_within(
+        &tune_args(&space, &local, "12", &[]),
+        Duration::from_secs(600),
+    ));
+    let (a, b) = (search_result(&local), search_result(&out));
+    assert_eq!((a.0, a.1), (b.0, b.1));
+    let _ = std::fs::remove_dir_all(&dir);
+}
