@@ -769,6 +769,100 @@ fn column<A: Clone + 'static>(b: &arrow_array::RecordBatch, name: &str) -> A {
         .clone()
 }
 
+/// `felis export`: a recording's traces as the same table `felis run --trace` writes for
+/// the same run, value for value (the recording's time to the nanosecond).
+#[test]
+fn a_recording_exports_to_the_trace_table_of_the_same_run() {
+    use arrow_array::{Float64Array, UInt64Array};
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let dir = temp_dir("export");
+    let (rrd, exported, traced) = (
+        dir.join("walk.rrd"),
+        dir.join("exported.parquet"),
+        dir.join("traced.parquet"),
+    );
+    let run = [
+        "--psi",
+        "0.3",
+        "--duration",
+        "3",
+        "--set",
+        "sim.fall.stall_s=1.6",
+    ];
+    let mut rec = vec!["record", "--trace", "all", "--trace-hz", "500"];
+    rec.extend(run);
+    rec.extend(["--out", rrd.to_str().unwrap()]);
+    let r = felis(&rec);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let r = felis(&[
+        "export",
+        rrd.to_str().unwrap(),
+        "--out",
+        exported.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let mut tr = vec!["run", "--trace-hz", "500", "--trace-neurons"];
+    tr.extend(run);
+    tr.extend(["--trace", traced.to_str().unwrap()]);
+    let r = felis(&tr);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let read = |p: &std::path::Path| {
+        let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(p).unwrap()).unwrap();
+        let schema = b.schema().clone();
+        let mut batches = b.with_batch_size(1 << 20).build().unwrap();
+        (schema, batches.next().unwrap().unwrap())
+    };
+    let ((se, e), (st, t)) = (read(&exported), read(&traced));
+    // The same columns with the same units, every neuron included.
+    let names = |s: &arrow_schema::Schema| -> Vec<(String, String)> {
+        s.fields()
+            .iter()
+            .map(|f| (f.name().clone(), f.metadata()["unit"].clone()))
+            .collect()
+    };
+    assert_eq!(names(&se), names(&st));
+    assert_eq!(se.fields().len(), 5 + 2 * 45 + 2 * 71);
+    // 3 s at 500 Hz; each exported row equals the trace's row of the same step.
+    assert!(
+        (1500..=1502).contains(&e.num_rows()),
+        "{} rows",
+        e.num_rows()
+    );
+    let (es, ts): (UInt64Array, UInt64Array) = (column(&e, "step"), column(&t, "step"));
+    let row_of: std::collections::HashMap<u64, usize> =
+        (0..ts.len()).map(|i| (ts.value(i), i)).collect();
+    let mut compared = 0;
+    for i in 0..es.len() {
+        let j = row_of[&es.value(i)];
+        for f in se.fields().iter().filter(|f| f.name() != "step") {
+            let (a, b): (Float64Array, Float64Array) = (column(&e, f.name()), column(&t, f.name()));
+            let tol = if f.name() == "t" { 1e-9 } else { 0.0 };
+            assert!(
+                (a.value(i) - b.value(j)).abs() <= tol,
+                "{} at step {}: {} vs {}",
+                f.name(),
+                es.value(i),
+                a.value(i),
+                b.value(j)
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared > 1500 * 200, "{compared}");
+    // The recording says what made it, and the table which recording it came from.
+    let provenance: Value = serde_json::from_str(&se.metadata()["felis_provenance"]).unwrap();
+    assert_eq!(provenance["recording"], rrd.to_str().unwrap());
+    // Not a recording: a clear error naming the file.
+    let r = felis(&["export", traced.to_str().unwrap(), "--out", "x.csv"]);
+    assert!(!r.status.success());
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("traced.parquet"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn traces_and_steps_as_tables_agree_with_the_run() {
     use arrow_array::{Float64Array, StringArray, UInt64Array};

@@ -81,6 +81,14 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// A recording's traces as a table (.parquet or .csv): the columns of `felis run
+    /// --trace`, one row per step the recording traced (its --trace-hz).
+    Export {
+        /// The `.rrd` recording (from `felis record`, `felis serve --record` or the API).
+        recording: std::path::PathBuf,
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Print a parameter set (resolved) as JSON.
     Params {
         #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
@@ -1187,6 +1195,25 @@ fn main() -> Result<()> {
                 }
                 std::process::exit(1);
             }
+        }
+        Cmd::Export { recording, out } => {
+            let mut table = table::from_recording(&recording)?;
+            table.metadata = vec![(
+                "felis_provenance".to_string(),
+                serde_json::to_string(&json!({
+                    "felis": rerun_log::VERSION,
+                    "git_revision": rerun_log::GIT_REVISION,
+                    "recording": recording.display().to_string(),
+                    "command_line": std::env::args().collect::<Vec<_>>(),
+                }))?,
+            )];
+            table.write(&out)?;
+            eprintln!(
+                "felis: wrote {} rows of {} columns to {}",
+                table.rows(),
+                table.columns.len(),
+                out.display()
+            );
         }
         Cmd::Params { params, .. } => println!("{}", load_params(&params)?.to_json()),
         Cmd::Diff { a, b } => print!("{}", diff_table(&load_params(&a)?, &load_params(&b)?)),

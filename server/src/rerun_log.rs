@@ -4,7 +4,7 @@
 //! (default 200 Hz). Series names and colours are logged once, as static data.
 
 use crate::blueprint::{self, Pane};
-use crate::channels::CHANNELS;
+use crate::channels::{neuron_groups, CHANNELS};
 use felis_sim::body::LEGS;
 use felis_sim::{Event, Push, Simulation};
 use rerun::blueprint::components::ContainerKind;
@@ -140,34 +140,23 @@ fn styled(
     )
 }
 
-/// The neuron groups to trace: per leg and module (`npg`, `moss`, `pfcm`, `mn`), the indices of
-/// its neurons and their names within the module.
-fn neuron_groups(names: &[String], trace: Trace) -> Vec<(String, Vec<usize>, Vec<String>)> {
-    let mut groups: Vec<(String, Vec<usize>, Vec<String>)> = Vec::new();
-    for (i, n) in names.iter().enumerate() {
-        let mut parts = n.splitn(3, '/');
-        let (Some(leg), Some(module), Some(rest)) = (parts.next(), parts.next(), parts.next())
-        else {
-            continue;
-        };
-        if trace == Trace::Npg && module != "npg" {
-            continue;
-        }
-        let path = format!("{leg}/{module}");
-        match groups.iter_mut().find(|g| g.0 == path) {
-            Some(g) => {
-                g.1.push(i);
-                g.2.push(rest.to_string());
-            }
-            None => groups.push((path, vec![i], vec![rest.to_string()])),
-        }
-    }
-    groups
-}
-
 /// Felis's version and the git revision it was built from (build.rs).
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 pub const GIT_REVISION: &str = env!("FELIS_GIT_REVISION");
+
+/// This process's command line, its `--out` file written as `<this file>`: the same
+/// inputs give the same recording wherever it is written (and a file may be renamed).
+fn command_line() -> String {
+    let mut args: Vec<String> = std::env::args().collect();
+    for i in 0..args.len() {
+        if args[i].starts_with("--out=") {
+            args[i] = "--out=<this file>".into();
+        } else if args[i] == "--out" && i + 1 < args.len() {
+            args[i + 1] = "<this file>".into();
+        }
+    }
+    serde_json::to_string(&args).expect("strings serialise")
+}
 
 fn text_values(fields: &[(&'static str, String)]) -> rerun::AnyValues {
     fields
@@ -190,6 +179,7 @@ fn describe_recording(
         &text_values(&[
             ("version", VERSION.to_string()),
             ("git_revision", GIT_REVISION.to_string()),
+            ("command_line", command_line()),
         ]),
     )?;
     rec.send_property(
@@ -220,9 +210,9 @@ impl Logger {
     ) -> rerun::RecordingStreamResult<Self> {
         describe_recording(&rec, sim, about)?;
         rec.log_static(WORLD, &rerun::Transform3D::from_scale([1.0f32, -1.0, 1.0]))?;
-        let groups = neuron_groups(sim.neuron_names(), tracing.neurons);
-        for (path, _, names) in &groups {
-            styled(&rec, path, names, 0)?;
+        let groups = neuron_groups(sim.neuron_names(), tracing.neurons == Trace::All);
+        for g in &groups {
+            styled(&rec, &g.path, &g.series, 0)?;
         }
         for leg in LEGS {
             for c in &CHANNELS {
@@ -242,6 +232,13 @@ impl Logger {
         }
         styled(&rec, "drive/psi", &["Psi".to_string()], 0)?;
         styled(&rec, "drive/speed", &["support speed (m/s)".to_string()], 1)?;
+        // Not plotted (it grows with the distance walked): there for `felis export`.
+        styled(
+            &rec,
+            "drive/support_x",
+            &["support position (m)".to_string()],
+            2,
+        )?;
         // The centre of mass relative to the hip horizontally (its absolute x grows with
         // the distance walked; the figure shows it), and its height.
         styled(
@@ -257,7 +254,7 @@ impl Logger {
             trace_dt: 1.0 / tracing.hz.clamp(1.0, 2000.0),
             next_figure: 0.0,
             next_trace: 0.0,
-            neurons: groups.into_iter().map(|(p, i, _)| (p, i)).collect(),
+            neurons: groups.into_iter().map(|g| (g.path, g.indices)).collect(),
             clear_arrow_at: None,
         })
     }
@@ -365,6 +362,9 @@ impl Logger {
                 }
             }
             let _ = self.rec.log("drive/psi", &rerun::Scalars::new([o.psi]));
+            let _ = self
+                .rec
+                .log("drive/support_x", &rerun::Scalars::new([o.support.x]));
             let _ = self
                 .rec
                 .log("drive/speed", &rerun::Scalars::new([o.support_speed]));
@@ -493,8 +493,8 @@ pub fn layout() -> Pane {
             &["gait"],
         ),
         (
-            "other neurons (--trace all): MOSS, PFCM, MN",
-            &["moss", "pfcm", "mn"],
+            "other neurons (--trace all): MOSS, PFCM, MN, inputs",
+            &["moss", "pfcm", "mn", "inputs"],
         ),
     ];
     let leg = |l: &str| {

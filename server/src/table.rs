@@ -2,7 +2,7 @@
 //! units, written as CSV or Parquet by the file's extension. Columns are the Rerun
 //! traces' channels (`channels::CHANNELS`), so both outputs hold the same series.
 
-use crate::channels::CHANNELS;
+use crate::channels::{neuron_groups, neuron_name, CHANNELS};
 use anyhow::{bail, Context, Result};
 use felis_sim::body::LEGS;
 use felis_sim::Simulation;
@@ -121,46 +121,61 @@ impl Table {
 pub struct Trace {
     every_s: f64,
     next: f64,
-    neurons: bool,
+    /// Indices of the traced neurons, in column order.
+    neurons: Vec<usize>,
     table: Table,
 }
 
+/// The trace table's columns, empty: time, step, Psi, the support, every per-leg channel
+/// (`LEG/PATH/LABEL`) and a column per neuron named (`neuron/NAME`).
+fn trace_columns(neurons: &[String]) -> Vec<Column> {
+    let f64s = |name: String, unit| Column {
+        name,
+        unit,
+        data: Data::F64(Vec::new()),
+    };
+    let mut columns = vec![
+        f64s("t".into(), "s"),
+        Column {
+            name: "step".into(),
+            unit: "",
+            data: Data::U64(Vec::new()),
+        },
+        f64s("psi".into(), ""),
+        f64s("support_x".into(), "m"),
+        f64s("support_speed".into(), "m/s"),
+    ];
+    for leg in LEGS {
+        for c in &CHANNELS {
+            for label in c.labels {
+                columns.push(f64s(format!("{leg}/{}/{label}", c.path), c.unit));
+            }
+        }
+    }
+    for n in neurons {
+        columns.push(f64s(format!("neuron/{n}"), ""));
+    }
+    columns
+}
+
 impl Trace {
+    /// With `neurons`, every neuron, in the order of `channels::neuron_groups` (the
+    /// recording's).
     pub fn new(sim: &Simulation, hz: f64, neurons: bool) -> Self {
-        let f64s = |name: String, unit| Column {
-            name,
-            unit,
-            data: Data::F64(Vec::new()),
+        let names = sim.neuron_names();
+        let groups = if neurons {
+            neuron_groups(names, true)
+        } else {
+            Vec::new()
         };
-        let mut columns = vec![
-            f64s("t".into(), "s"),
-            Column {
-                name: "step".into(),
-                unit: "",
-                data: Data::U64(Vec::new()),
-            },
-            f64s("psi".into(), ""),
-            f64s("support_x".into(), "m"),
-            f64s("support_speed".into(), "m/s"),
-        ];
-        for leg in LEGS {
-            for c in &CHANNELS {
-                for label in c.labels {
-                    columns.push(f64s(format!("{leg}/{}/{label}", c.path), c.unit));
-                }
-            }
-        }
-        if neurons {
-            for n in sim.neuron_names() {
-                columns.push(f64s(format!("neuron/{n}"), ""));
-            }
-        }
+        let neurons: Vec<usize> = groups.iter().flat_map(|g| g.indices.clone()).collect();
+        let named: Vec<String> = neurons.iter().map(|&i| names[i].clone()).collect();
         Trace {
             every_s: 1.0 / hz,
             next: 0.0,
             neurons,
             table: Table {
-                columns,
+                columns: trace_columns(&named),
                 metadata: Vec::new(),
             },
         }
@@ -179,9 +194,7 @@ impl Trace {
                 values.extend((c.values)(l));
             }
         }
-        if self.neurons {
-            values.extend(&o.neurons);
-        }
+        values.extend(self.neurons.iter().map(|&i| o.neurons[i]));
         let mut values = values.into_iter();
         for c in &mut self.table.columns {
             match &mut c.data {
@@ -232,4 +245,187 @@ pub fn steps(sim: &Simulation) -> Table {
             }),
         ],
     }
+}
+
+/// A recording's traces as the trace table (`felis export`): one row per step the
+/// recording logged traces at (its trace rate), the columns of `felis run --trace` with
+/// the same values (`rerun_log` logs the same `CHANNELS`), `t` to the nanosecond of the
+/// recording's `sim_time`, and a column per neuron the recording traced.
+pub fn from_recording(path: &std::path::Path) -> Result<Table> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{DurationNanosecondType, Float64Type, Int64Type};
+    use arrow_array::Array;
+    use rerun::dataframe::external::re_chunk_store::ColumnDescriptor;
+    use rerun::dataframe::{
+        ChunkStoreConfig, EntityPath, QueryEngine, QueryExpression, StoreKind, ViewContentsSelector,
+    };
+    let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, path)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let engine = engines
+        .iter()
+        .find(|(id, _)| id.kind() == StoreKind::Recording)
+        .map(|(_, e)| e)
+        .with_context(|| format!("{}: no recording in the file", path.display()))?;
+    // Where each column after t and step comes from: (entity, index in its scalars).
+    let mut sources: Vec<(String, usize)> = vec![
+        ("drive/psi".into(), 0),
+        ("drive/support_x".into(), 0),
+        ("drive/speed".into(), 0),
+    ];
+    for leg in LEGS {
+        for c in &CHANNELS {
+            sources.extend((0..c.labels.len()).map(|i| (format!("{leg}/{}", c.path), i)));
+        }
+    }
+    // Neuron groups: the LEG/MODULE entities that are not channels, their series named
+    // statically, in the order of `channels::neuron_groups`.
+    let channel_paths: Vec<String> = sources.iter().map(|s| s.0.clone()).collect();
+    let all = "/**".parse().expect("a valid filter");
+    let mut groups: Vec<String> = engine
+        .iter_entity_paths_sorted(&all)
+        .map(|p| p.to_string().trim_start_matches('/').to_string())
+        .filter(|p| {
+            LEGS.iter().any(|l| p.starts_with(&format!("{l}/")))
+                && !channel_paths.contains(p)
+                && !p.ends_with("/gait")
+        })
+        .collect();
+    groups.sort();
+    let mut neurons = Vec::new();
+    for p in &groups {
+        for (i, name) in series_names(engine, p)?.into_iter().enumerate() {
+            neurons.push(neuron_name(p, &name));
+            sources.push((p.clone(), i));
+        }
+    }
+    let mut table = Table {
+        columns: trace_columns(&neurons),
+        metadata: Vec::new(),
+    };
+    let mut entities: Vec<String> = sources.iter().map(|s| s.0.clone()).collect();
+    entities.dedup();
+    let contents = entities
+        .iter()
+        .map(|e| {
+            let components = [rerun::ComponentIdentifier::from("Scalars:scalars")];
+            (
+                EntityPath::parse_forgiving(e),
+                Some(components.into_iter().collect()),
+            )
+        })
+        .collect();
+    let handle = engine.query(QueryExpression {
+        view_contents: Some(ViewContentsSelector(contents)),
+        filtered_index: Some("step".into()),
+        ..Default::default()
+    });
+    // Which output column holds each index and each entity's scalars.
+    let (mut t_col, mut step_col) = (None, None);
+    let mut entity_col = std::collections::HashMap::new();
+    for (i, d) in handle.selected_contents() {
+        match d {
+            ColumnDescriptor::Time(t) if t.timeline_name() == "sim_time" => t_col = Some(*i),
+            ColumnDescriptor::Time(t) if t.timeline_name() == "step" => step_col = Some(*i),
+            ColumnDescriptor::Component(c) => {
+                entity_col.insert(
+                    c.entity_path
+                        .to_string()
+                        .trim_start_matches('/')
+                        .to_string(),
+                    *i,
+                );
+            }
+            _ => {}
+        }
+    }
+    let (Some(t_col), Some(step_col)) = (t_col, step_col) else {
+        bail!(
+            "{}: not a Felis recording (no sim_time and step timelines)",
+            path.display()
+        );
+    };
+    let mut cols = Vec::new();
+    for (e, k) in &sources {
+        let Some(&c) = entity_col.get(e) else {
+            bail!("{}: the recording has no trace {e}", path.display());
+        };
+        cols.push((c, *k, e));
+    }
+    for batch in handle.into_batch_iter() {
+        let ts = batch.column(t_col).as_primitive::<DurationNanosecondType>();
+        let steps = batch.column(step_col).as_primitive::<Int64Type>();
+        for row in 0..batch.num_rows() {
+            let mut values = Vec::with_capacity(cols.len());
+            for &(c, k, e) in &cols {
+                let list = batch.column(c).as_list::<i32>();
+                if list.is_null(row) {
+                    bail!("{}: step {} has no {e}", path.display(), steps.value(row));
+                }
+                let v = list.value(row);
+                let v = v.as_primitive::<Float64Type>();
+                if k >= v.len() {
+                    bail!(
+                        "{}: {e} has {} values, not {}",
+                        path.display(),
+                        v.len(),
+                        k + 1
+                    );
+                }
+                values.push(v.value(k));
+            }
+            let mut values = values.into_iter();
+            for (i, col) in table.columns.iter_mut().enumerate() {
+                match (&mut col.data, i) {
+                    (Data::F64(v), 0) => v.push(ts.value(row) as f64 * 1e-9),
+                    (Data::U64(v), _) => v.push(steps.value(row) as u64),
+                    (Data::F64(v), _) => v.push(values.next().expect("a value per column")),
+                    (Data::Text(_), _) => unreachable!("a trace has no text column"),
+                }
+            }
+        }
+    }
+    Ok(table)
+}
+
+/// The static series names of a plotted entity (`SeriesLines:names`), as logged by
+/// `rerun_log::styled`.
+fn series_names(
+    engine: &rerun::dataframe::QueryEngine<rerun::dataframe::StorageEngine>,
+    entity: &str,
+) -> Result<Vec<String>> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::Array;
+    use rerun::dataframe::{EntityPath, QueryExpression, ViewContentsSelector};
+    let names = rerun::ComponentIdentifier::from("SeriesLines:names");
+    let components = [names, rerun::ComponentIdentifier::from("Scalars:scalars")];
+    let contents = [(
+        EntityPath::parse_forgiving(entity),
+        Some(components.into_iter().collect()),
+    )];
+    let mut handle = engine.query(QueryExpression {
+        view_contents: Some(ViewContentsSelector(contents.into_iter().collect())),
+        filtered_index: Some("step".into()),
+        ..Default::default()
+    });
+    let column = handle
+        .selected_contents()
+        .iter()
+        .find_map(|(i, d)| match d {
+            rerun::dataframe::external::re_chunk_store::ColumnDescriptor::Component(c)
+                if c.component == names =>
+            {
+                Some(*i)
+            }
+            _ => None,
+        });
+    let (Some(column), Some(row)) = (column, handle.next_row()) else {
+        bail!("the recording's {entity} has no series names");
+    };
+    let list = row[column].as_list::<i32>();
+    if list.is_empty() || list.is_null(0) {
+        bail!("the recording's {entity} has no series names");
+    }
+    let v = list.value(0);
+    let v = v.as_string::<i32>();
+    Ok((0..v.len()).map(|i| v.value(i).to_string()).collect())
 }
