@@ -86,11 +86,17 @@ fn tune_args(space: &Path, out: &Path, budget: &str, extra: &[&str]) -> Vec<Stri
     a
 }
 
-/// What a search leaves: the set, the checkpoint, and the report without its wall time.
+/// What a search leaves: the set, the checkpoint, and the report without its wall time
+/// and provenance (the command lines differ).
 fn search_result(out: &Path) -> (String, String, Value) {
     let read = |p: PathBuf| std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{p:?}: {e}"));
     let mut report: Value = serde_json::from_str(&read(out.with_extension("report.json"))).unwrap();
-    report.as_object_mut().unwrap().remove("wall_s");
+    let o = report.as_object_mut().unwrap();
+    o.remove("wall_s");
+    let provenance = o
+        .remove("provenance")
+        .expect("a search report says what made it");
+    assert_eq!(provenance["felis"], env!("CARGO_PKG_VERSION"));
     (
         read(out.to_path_buf()),
         read(out.with_extension("checkpoint.json")),

@@ -10,6 +10,7 @@ mod channels;
 mod cmaes;
 mod live;
 mod plot;
+mod provenance;
 mod report;
 mod rerun_log;
 mod slurm;
@@ -21,6 +22,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use felis_sim::experiment::{self, Protocol, Report};
 use felis_sim::{Leg, ParamSet};
+use provenance::Provenance;
 use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::json;
@@ -459,31 +461,6 @@ struct Timed {
     wall_s: f64,
     realtime_factor: f64,
     provenance: Provenance,
-}
-
-/// What made an output: Felis's version and git revision, the parameter set (name,
-/// FNV-1a hash of the resolved set, `--set` overrides) and the command line.
-#[derive(Serialize, Clone)]
-pub(crate) struct Provenance {
-    felis: &'static str,
-    git_revision: &'static str,
-    params: String,
-    params_hash: String,
-    set: Vec<String>,
-    command_line: Vec<String>,
-}
-
-impl Provenance {
-    fn of(params: &ParamSet, set: &[String]) -> Self {
-        Provenance {
-            felis: rerun_log::VERSION,
-            git_revision: rerun_log::GIT_REVISION,
-            params: params.name.clone(),
-            params_hash: params.hash(),
-            set: set.to_vec(),
-            command_line: std::env::args().collect(),
-        }
-    }
 }
 
 /// A parameter set by embedded name or file (`catalog`).
@@ -1115,7 +1092,8 @@ fn main() -> Result<()> {
                 }
             };
             let results = report::compute(false, params)?;
-            report::write(&results, &out)?;
+            let provenance = Provenance::of(&experiment_params(&results.sweep.0.params)?, &set.set);
+            report::write(&results, &out, &provenance)?;
             eprintln!("felis: wrote {}", out.display());
         }
         Cmd::Run(RunCmd { run: a, .. }) => {
@@ -1201,8 +1179,8 @@ fn main() -> Result<()> {
             table.metadata = vec![(
                 "felis_provenance".to_string(),
                 serde_json::to_string(&json!({
-                    "felis": rerun_log::VERSION,
-                    "git_revision": rerun_log::GIT_REVISION,
+                    "felis": provenance::VERSION,
+                    "git_revision": provenance::GIT_REVISION,
                     "recording": recording.display().to_string(),
                     "command_line": std::env::args().collect::<Vec<_>>(),
                 }))?,

@@ -140,10 +140,6 @@ fn styled(
     )
 }
 
-/// Felis's version and the git revision it was built from (build.rs).
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
-pub const GIT_REVISION: &str = env!("FELIS_GIT_REVISION");
-
 /// This process's command line, its `--out` file written as `<this file>`: the same
 /// inputs give the same recording wherever it is written (and a file may be renamed).
 fn command_line() -> String {
@@ -177,8 +173,8 @@ fn describe_recording(
     rec.send_property(
         "felis",
         &text_values(&[
-            ("version", VERSION.to_string()),
-            ("git_revision", GIT_REVISION.to_string()),
+            ("version", crate::provenance::VERSION.to_string()),
+            ("git_revision", crate::provenance::GIT_REVISION.to_string()),
             ("command_line", command_line()),
         ]),
     )?;

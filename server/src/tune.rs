@@ -1162,6 +1162,7 @@ fn finish(space: &Space, ck: &Checkpoint, a: &Args, name: &str, wall_s: f64) -> 
         after,
         changes,
         history: ck.history.clone(),
+        provenance: crate::provenance::Provenance::of(&set, &[]),
     };
     let stem = a.out.with_extension("");
     let json_path = PathBuf::from(format!("{}.report.json", stem.display()));
@@ -1227,6 +1228,8 @@ pub struct TuneReport {
     pub after: Evaluation,
     pub changes: Vec<Change>,
     pub history: Vec<Generation>,
+    /// What wrote it: Felis's version and revision, the tuned set's hash, the command.
+    pub provenance: crate::provenance::Provenance,
 }
 
 impl TuneReport {
@@ -1234,6 +1237,15 @@ impl TuneReport {
     pub fn markdown(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "# `{}`: felis tune report\n", self.name);
+        let p = &self.provenance;
+        let _ = writeln!(
+            s,
+            "Written by felis {} (git {}): `{}`; the set's hash {}.\n",
+            p.felis,
+            p.git_revision,
+            p.command_line.join(" "),
+            p.params_hash
+        );
         let _ = writeln!(
             s,
             "CMA-ES over {} free values of `{}` ({}), seed {}, population {}, {} generations, {} evaluations (budget {}); {:.0} s wall for this invocation.\n",
