@@ -1131,8 +1131,8 @@ fn finish(space: &Space, ck: &Checkpoint, a: &Args, name: &str, wall_s: f64) -> 
         });
     }
     let description = format!(
-        "{} from `{}` by felis tune (CMA-ES, seed {}, {} evaluations over {}); only the free values of the space file change.",
-        name, space.base_name, a.seed, ck.evaluations, space.origin
+        "{} from `{}` by felis tune (felis {}, git {}; CMA-ES, seed {}, {} evaluations over {}); only the free values of the space file change.",
+        name, space.base_name, crate::provenance::VERSION, crate::provenance::GIT_REVISION, a.seed, ck.evaluations, space.origin
     );
     let doc = serde_json::json!({"name": name, "description": description,
         "base": space.base_name, "overrides": overrides});
