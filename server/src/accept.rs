@@ -358,10 +358,9 @@ mod tests {
     /// to fail (README, "The default set"), which are listed so that they stay visible.
     #[test]
     fn the_default_set_passes_all_but_its_known_failures() {
-        const KNOWN_FAILURES: [&str; 5] = [
+        const KNOWN_FAILURES: [&str; 4] = [
+            "at most 0.15 m/s at Psi 0.05",
             "at least 0.80 m/s at Psi 0.45",
-            "Psi 0.50-1.0",
-            "no stall after a push",
             "abrupt Psi steps",
             "the toe leaves the ground within 30 ms",
         ];

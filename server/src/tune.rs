@@ -1397,14 +1397,17 @@ mod tests {
 
     #[test]
     fn the_embedded_default_is_the_shipped_search_result() {
-        // sim/params/physio-p1.json is a copy of the search's output in params/.
-        let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../params/physio-p1.json");
-        let text = std::fs::read_to_string(shipped).unwrap();
-        assert_eq!(
-            ParamSet::from_json(&text).unwrap(),
-            ParamSet::named("physio-p1").unwrap()
-        );
-        assert_eq!(felis_sim::params::DEFAULT_SET, "physio-p1");
+        // sim/params/physio-p*.json are copies of the searches' outputs in params/.
+        for name in ["physio-p1", "physio-p3"] {
+            let shipped = format!("{}/../params/{name}.json", env!("CARGO_MANIFEST_DIR"));
+            let text = std::fs::read_to_string(shipped).unwrap();
+            assert_eq!(
+                ParamSet::from_json(&text).unwrap(),
+                ParamSet::named(name).unwrap(),
+                "{name}"
+            );
+        }
+        assert_eq!(felis_sim::params::DEFAULT_SET, "physio-p3");
     }
 
     #[test]

@@ -360,18 +360,20 @@ fn err(path: impl Into<String>, message: impl Into<String>) -> ParamError {
     }
 }
 
-/// The named sets embedded in the library. `tuned` is the default of every command.
+/// The named sets embedded in the library; [`DEFAULT_SET`] is the default of every command.
 pub const EMBEDDED: &[(&str, &str)] = &[
     ("spec", include_str!("../params/spec.json")),
     ("tuned", include_str!("../params/tuned.json")),
     // Found by felis tune inside the physiological bounds (params/physio-p1.json, with its
     // search report and checkpoint; this is a copy, checked identical by a test).
     ("physio-p1", include_str!("../params/physio-p1.json")),
+    // Its refinement (params/physio-p3.json, an overlay on physio-p1; a copy likewise).
+    ("physio-p3", include_str!("../params/physio-p3.json")),
     ("oscillator", include_str!("../params/oscillator.json")),
 ];
 
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).
-pub const DEFAULT_SET: &str = "physio-p1";
+pub const DEFAULT_SET: &str = "physio-p3";
 
 /// FNV-1a (64 bit) of a text, as 16 hex digits: a short, stable fingerprint of a file or a
 /// parameter set (not a cryptographic hash).
