@@ -16,6 +16,11 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 use crate::rerun_log::{self, About, Logger, Tracing};
 
+/// When `felis serve` evokes the first step by itself (simulated s): the same early start
+/// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the
+/// stance synergy has pushed both legs back by then.)
+pub const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
+
 /// Simulated seconds per wall second.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Rate {

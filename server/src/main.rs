@@ -19,6 +19,7 @@ mod tune;
 mod web;
 
 use anyhow::{bail, Context, Result};
+use catalog::{experiment_params, load_params};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use felis_sim::experiment::{self, Protocol, Report};
 use felis_sim::{Leg, ParamSet};
@@ -461,22 +462,6 @@ struct Timed {
     wall_s: f64,
     realtime_factor: f64,
     provenance: Provenance,
-}
-
-/// A parameter set by embedded name or file (`catalog`).
-pub(crate) fn load_params(name: &str) -> Result<ParamSet> {
-    match catalog::file_text(name)? {
-        Some(text) => ParamSet::from_json(&text).map_err(|e| anyhow::anyhow!("{name}: {e}")),
-        None => ParamSet::named(name).map_err(|e| anyhow::anyhow!("{e}")),
-    }
-}
-
-/// An experiment's parameter set: inline, embedded or from a file.
-pub(crate) fn experiment_params(source: &experiment::ParamsSource) -> Result<ParamSet> {
-    match source {
-        experiment::ParamsSource::Named(name) => load_params(name),
-        experiment::ParamsSource::Inline(set) => Ok((**set).clone()),
-    }
 }
 
 fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
@@ -969,11 +954,6 @@ fn sweep_on_cluster(
     Ok(())
 }
 
-/// When `felis serve` evokes the first step by itself (simulated s): the same early start
-/// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the
-/// stance synergy has pushed both legs back by then.)
-pub(crate) const AUTO_START_S: f64 = felis_sim::experiment::DEFAULT_FIRST_STEP_AT;
-
 fn serve(a: ServeArgs) -> Result<()> {
     check_access(&a.bind, a.token.as_deref())?;
     let params = a.set.apply(load_params(&a.params)?)?;
@@ -1001,7 +981,7 @@ fn serve(a: ServeArgs) -> Result<()> {
         params: params.clone(),
         psi: a.psi,
         rate,
-        auto_start_s: (!a.no_auto_start).then_some(AUTO_START_S),
+        auto_start_s: (!a.no_auto_start).then_some(live::AUTO_START_S),
         rerun: rerun_stream.as_ref().map(|l| l.rec.clone()),
         record,
         tracing: a.tracing,

@@ -179,7 +179,7 @@ pub fn run_all(jobs: &[(ParamSet, Option<f64>, Protocol)], quiet: bool) -> Resul
 
 /// The jobs of an experiment: its runs with their parameter set.
 pub fn jobs(e: &Experiment) -> Result<Vec<(ParamSet, Option<f64>, Protocol)>> {
-    let params = crate::experiment_params(&e.params)?;
+    let params = crate::catalog::experiment_params(&e.params)?;
     Ok(e.runs()
         .into_iter()
         .map(|p| (params.clone(), e.dt_s, p))
