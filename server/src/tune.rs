@@ -298,6 +298,10 @@ pub struct Objective {
     pub pushes: PushScan,
     /// The abrupt Psi steps of the `psi_steps` part: every ordered pair of these values.
     pub psi_steps: Vec<f64>,
+    /// When each Psi step comes (s) and how long the new Psi is held after it (s);
+    /// `felis accept` steps at 10 s and holds 10 s.
+    pub psi_step_at_s: f64,
+    pub psi_step_hold_s: f64,
     /// Runs above the speed range that count for `fall` only (no fall or stall there).
     pub high_psi: Vec<f64>,
     pub weights: Weights,
@@ -357,6 +361,8 @@ impl Default for Objective {
             step_quality: true,
             pushes: PushScan::default(),
             psi_steps: vec![0.05, 0.25, 0.45],
+            psi_step_at_s: 5.0,
+            psi_step_hold_s: 5.0,
             high_psi: Vec::new(),
             weights: Weights::default(),
         }
@@ -448,6 +454,14 @@ impl Objective {
         }
         if !(self.window_start_s >= 0.0 && self.window_start_s < self.duration_s) {
             return bad("window_start_s", "must be >= 0 and below duration_s");
+        }
+        for (name, v) in [
+            ("psi_step_at_s", self.psi_step_at_s),
+            ("psi_step_hold_s", self.psi_step_hold_s),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 60.0) {
+                return bad(name, "must be in (0, 60] s");
+            }
         }
         if let Some(Err(e)) = self.dt_s.map(felis_sim::sim::check_dt) {
             return bad("dt_s", &e);
@@ -659,10 +673,16 @@ pub fn evaluate(params: &ParamSet, o: &Objective) -> Result<Evaluation> {
         Vec::new()
     };
     let psi_steps = if o.weights.psi_steps > 0.0 {
-        crate::accept::psi_steps(params, o.dt_s, &o.psi_steps, 5.0, 5.0)?
-            .into_iter()
-            .map(|r| r.outcome)
-            .collect()
+        crate::accept::psi_steps(
+            params,
+            o.dt_s,
+            &o.psi_steps,
+            o.psi_step_at_s,
+            o.psi_step_hold_s,
+        )?
+        .into_iter()
+        .map(|r| r.outcome)
+        .collect()
     } else {
         Vec::new()
     };
@@ -1453,6 +1473,7 @@ mod tests {
             (r#"{"base": "nope", "free": []}"#.to_string(), "s.json: base: no parameter set named `nope`"),
             (r#"{"objective": {"psi": [0.3, 0.1]}, "free": []}"#.to_string(), "s.json: objective.psi: values must increase"),
             (r#"{"objective": {"weights": {"fall": -1}}, "free": []}"#.to_string(), "s.json: objective.weights.fall: must be >= 0"),
+            (r#"{"objective": {"psi_step_hold_s": 0}, "free": []}"#.to_string(), "s.json: objective.psi_step_hold_s: must be in (0, 60] s"),
             ("{not json".to_string(), "s.json: invalid JSON"),
         ];
         for (text, want) in cases {
