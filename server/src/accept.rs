@@ -184,9 +184,7 @@ pub fn checks(params: &ParamSet) -> Result<Vec<Check>> {
         falls.is_empty(),
     ));
     let lags: Vec<Option<f64>> = study.iter().map(|r| r.figures.phase_lag).collect();
-    let lag_ok = lags
-        .iter()
-        .all(|l| l.is_some_and(|l| (l - 0.5).abs() <= 0.1));
+    let lag_ok = lags.iter().all(|&l| felis_sim::study::alternating(l));
     out.push(check(
         "phase lag 0.5 +/- 0.1 at every Psi",
         listed(lags.iter().copied(), 1.0, 2),
@@ -305,11 +303,7 @@ pub fn checks(params: &ParamSet) -> Result<Vec<Check>> {
             .deviation(&base.figures);
         worst_dt = worst_dt.max(d.speed.max(d.period).max(d.duty));
         let other = find(psi, None, Leg::Right);
-        let ok = ended(other).is_none()
-            && other
-                .figures
-                .phase_lag
-                .is_some_and(|l| (l - 0.5).abs() <= 0.1);
+        let ok = ended(other).is_none() && felis_sim::study::alternating(other.figures.phase_lag);
         worst_leg = worst_leg.max(if ok { 0.0 } else { 1.0 });
     }
     out.push(check(

@@ -8,6 +8,7 @@
 use crate::plot::{self, Band, Chart, Panel, Series, Style};
 use anyhow::{Context, Result};
 use felis_sim::experiment::{self, Experiment, ParamsSource, Protocol, Report};
+use felis_sim::study::{self, cat, STUDY_PSI, STUDY_SPEED};
 use felis_sim::{Event, Gait, Leg, ParamSet, Phase, Simulation, Step, MUSCLES};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -189,36 +190,9 @@ pub fn jobs(e: &Experiment) -> Result<Vec<(ParamSet, Option<f64>, Protocol)>> {
 // ----- Cat reference and the study's figures ---------------------------------------------
 
 /// Halbertsma (1983): cat hind-limb phase durations as linear fits on cycle duration T.
-pub mod cat {
-    /// Range of cycle durations the fits cover (s).
-    pub const T_RANGE: (f64, f64) = (0.57, 1.91);
-    pub fn swing(t: f64) -> f64 {
-        0.168 + 0.0938 * t
-    }
-    pub fn stance(t: f64) -> f64 {
-        -0.168 + 0.9062 * t
-    }
-    pub fn duty(t: f64) -> f64 {
-        stance(t) / t
-    }
-}
-
-/// The study's reported speed range over its Psi range (spec section 6).
-pub const STUDY_PSI: (f64, f64) = (0.05, 0.45);
-pub const STUDY_SPEED: (f64, f64) = (0.15, 0.80);
-
 /// Mean of both legs' figures of a run.
 fn both(r: &Report, f: impl Fn(&felis_sim::StepFigures) -> f64) -> f64 {
     r.figures.mean_of_legs(f)
-}
-
-/// Whether a run walked: no fall, both legs stepping, in alternation (phase lag within
-/// 0.1 of one half; in-phase hopping is not walking).
-fn is_walking(r: &Report) -> bool {
-    !r.fallen
-        && r.figures.legs.left.steps > 0
-        && r.figures.legs.right.steps > 0
-        && r.figures.phase_lag.is_some_and(|l| (l - 0.5).abs() <= 0.1)
 }
 
 /// Sweep runs that walked.
@@ -226,7 +200,7 @@ fn walked(sweep: &[Run]) -> Vec<&Report> {
     sweep
         .iter()
         .map(|r| &r.report)
-        .filter(|r| is_walking(r))
+        .filter(|r| study::walking(r))
         .collect()
 }
 
@@ -280,14 +254,14 @@ pub fn fig11(sweep: &[Run]) -> Chart {
     };
     p = p.with(Series::new(
         "Felis, walking (30 s runs)",
-        pts(&is_walking),
+        pts(&study::walking),
         Style::LineMarkers,
         0,
     ));
     for (label, keep, color) in [
         (
             "Felis, not alternating",
-            &(|r: &Report| !r.fallen && !is_walking(r)) as &dyn Fn(&Report) -> bool,
+            &(|r: &Report| !r.fallen && !study::walking(r)) as &dyn Fn(&Report) -> bool,
             1,
         ),
         ("Felis, fell", &|r: &Report| r.fallen, 3),
@@ -973,7 +947,10 @@ pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Find
 
     // 1. Stable alternating stepping.
     let lags: Vec<f64> = ok.iter().filter_map(|r| r.figures.phase_lag).collect();
-    let alternating = lags.iter().filter(|l| (*l - 0.5).abs() <= 0.05).count();
+    let alternating = lags
+        .iter()
+        .filter(|l| study::alternating(Some(**l)))
+        .count();
     out.push(Finding {
         bears_on: &["alternation"],
         finding: "stable alternating stepping, emergent (no inter-leg coupling)",
@@ -1050,7 +1027,7 @@ pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Find
                     .iter()
                     .map(|r| {
                         let lag = r.figures.phase_lag.unwrap_or(f64::NAN);
-                        let gait = if (lag - 0.5).abs() <= 0.05 {
+                        let gait = if study::alternating(Some(lag)) {
                             "alternating"
                         } else {
                             "not alternating"
@@ -1577,7 +1554,7 @@ mod tests {
     fn figure_data_follows_the_runs_and_the_references() {
         let (sweep, sched) = small();
         assert!(
-            sweep.iter().all(|r| is_walking(&r.report)),
+            sweep.iter().all(|r| study::walking(&r.report)),
             "the short runs walk"
         );
 

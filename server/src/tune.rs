@@ -9,11 +9,11 @@
 //! parameter set, so the search is a function of (space file, seed, budget).
 
 use crate::cmaes::{self, Cmaes};
-use crate::report::{cat, STUDY_PSI, STUDY_SPEED};
 use crate::slurm;
 use anyhow::{bail, Context, Result};
 use felis_sim::experiment::{self, Protocol};
 use felis_sim::params::{parse_json, Source, P};
+use felis_sim::study::{cat, STUDY_PSI, STUDY_SPEED};
 use felis_sim::{robustness, Leg, ParamSet, Phase};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

@@ -23,6 +23,7 @@ pub mod neuron;
 pub mod params;
 pub mod robustness;
 pub mod sim;
+pub mod study;
 
 pub use controller::{LegController, Phase, SYNERGIES};
 pub use gait::{Gait, LegSummary, Step, StepFigures};

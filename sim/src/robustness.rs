@@ -11,8 +11,7 @@ use serde::Serialize;
 /// window the lag is then measured (s).
 pub const RECOVER_S: f64 = 3.0;
 pub const LAG_WINDOW_S: f64 = 2.0;
-/// Alternation: the phase lag within this of 0.5.
-pub const LAG_TOLERANCE: f64 = 0.1;
+pub use crate::study::LAG_TOLERANCE;
 
 /// One push case.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -70,7 +69,7 @@ fn outcome_of(fall: Option<FallReason>, lag: Option<f64>) -> Outcome {
     match fall {
         Some(FallReason::Stalled) => Outcome::Stalled,
         Some(_) => Outcome::Fell,
-        None if lag.is_some_and(|l| (l - 0.5).abs() <= LAG_TOLERANCE) => Outcome::Recovered,
+        None if crate::study::alternating(lag) => Outcome::Recovered,
         None => Outcome::LostAlternation,
     }
 }
@@ -159,7 +158,7 @@ pub fn psi_step(
         g.phase_lag(before.0, before.1),
         g.phase_lag(after.0, after.1),
     );
-    let alternating = |l: Option<f64>| l.is_some_and(|l| (l - 0.5).abs() <= LAG_TOLERANCE);
+    let alternating = crate::study::alternating;
     let outcome = match outcome_of(r.fall_reason, lag_after) {
         Outcome::Recovered if !alternating(lag_before) => Outcome::LostAlternation,
         o => o,
