@@ -329,28 +329,6 @@ impl Default for PushScan {
     }
 }
 
-/// The weights of the parts; see [`Parts`] for what each multiplies.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Weights {
-    pub fall: f64,
-    pub steps: f64,
-    pub alternation: f64,
-    pub speed: f64,
-    pub monotonic: f64,
-    pub clearance: f64,
-    pub cat: f64,
-    /// 0 by default, so that spaces written before it keep their objective.
-    pub short_period: f64,
-    pub bounds: f64,
-    /// The parts below are 0 by default, for the same reason.
-    pub robustness: f64,
-    pub psi_steps: f64,
-    pub limit_share: f64,
-    pub force: f64,
-    pub swing_height: f64,
-}
-
 impl Default for Objective {
     fn default() -> Self {
         Self {
@@ -369,46 +347,60 @@ impl Default for Objective {
     }
 }
 
-impl Weights {
-    /// Each weight by its part's name, in the order of [`Parts::named`] after `total`.
-    pub fn named(&self) -> [(&'static str, f64); 14] {
-        [
-            ("fall", self.fall),
-            ("steps", self.steps),
-            ("alternation", self.alternation),
-            ("speed", self.speed),
-            ("monotonic", self.monotonic),
-            ("clearance", self.clearance),
-            ("cat", self.cat),
-            ("short_period", self.short_period),
-            ("bounds", self.bounds),
-            ("robustness", self.robustness),
-            ("psi_steps", self.psi_steps),
-            ("limit_share", self.limit_share),
-            ("force", self.force),
-            ("swing_height", self.swing_height),
-        ]
-    }
-}
+/// The weights of the parts, by part name in a space file (a part not named keeps its
+/// default; see [`Part`] for what each multiplies).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Weights(pub PerPart);
 
 impl Default for Weights {
     fn default() -> Self {
-        Self {
-            fall: 100.0,
-            steps: 5.0,
-            alternation: 10.0,
-            speed: 50.0,
-            monotonic: 20.0,
-            clearance: 10.0,
-            cat: 20.0,
-            short_period: 0.0,
-            bounds: 100.0,
-            robustness: 0.0,
-            psi_steps: 0.0,
-            limit_share: 0.0,
-            force: 0.0,
-            swing_height: 0.0,
+        use Part::*;
+        let mut w = PerPart::default();
+        for (part, v) in [
+            (Fall, 100.0),
+            (Steps, 5.0),
+            (Alternation, 10.0),
+            (Speed, 50.0),
+            (Monotonic, 20.0),
+            (Clearance, 10.0),
+            (Cat, 20.0),
+            // The parts added later weigh 0 by default, so that spaces written before
+            // them keep their objective.
+            (Bounds, 100.0),
+        ] {
+            w[part] = v;
         }
+        Weights(w)
+    }
+}
+
+impl std::ops::Deref for Weights {
+    type Target = PerPart;
+    fn deref(&self) -> &PerPart {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Weights {
+    fn deref_mut(&mut self) -> &mut PerPart {
+        &mut self.0
+    }
+}
+
+impl Serialize for Weights {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.0.serialize_with(None, s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Weights {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let named = std::collections::BTreeMap::<String, f64>::deserialize(d)?;
+        Weights::default()
+            .0
+            .with(named)
+            .map(Weights)
+            .map_err(serde::de::Error::custom)
     }
 }
 
@@ -481,81 +473,190 @@ impl Objective {
     }
 }
 
-/// The objective's parts (weighted; lower is better), summed over the runs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Parts {
-    pub total: f64,
+/// The objective's parts (each weighted; lower is better), in the order reports list them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Part {
     /// fall x (1 - time walked / duration), per run: time lost to a fall, or to a stall
     /// (standing without a touch-down of each leg for `sim.fall.stall_s`, 1.5 s, counts as
     /// fallen, so that standing still is no refuge from falling).
-    pub fall: f64,
+    Fall,
     /// steps x (missing steps per leg below one per second of the window
     /// + 4 x relative swing shortfall below 0.12 s + AEP shortfall below +2 cm / 5 cm).
-    pub steps: f64,
+    Steps,
     /// alternation x |phase lag - 0.5| (0.5 when no lag is measurable), per run.
-    pub alternation: f64,
+    Alternation,
     /// speed x (speed - study line)^2 in (m/s)^2, per run.
-    pub speed: f64,
+    Speed,
     /// monotonic x shortfall of each rise of speed below 0.02 m/s between consecutive Psi.
-    pub monotonic: f64,
+    Monotonic,
     /// clearance x fraction of flexor-phase time with the toe on the ground, per run.
-    pub clearance: f64,
+    Clearance,
     /// cat x ((swing - cat swing(T))^2 + (stance - cat stance(T))^2) / T^2 at the run's
     /// period T (Halbertsma 1983), per stepping run.
-    pub cat: f64,
+    Cat,
     /// short_period x ((0.57 s - T) / 0.57 s)^2 for a run's period T below the cat data's
     /// shortest cycle (Halbertsma 1983), per stepping run: a hop of short, fast cycles can
     /// otherwise match the cat fits extrapolated.
-    pub short_period: f64,
+    ShortPeriod,
     /// bounds x squared distance of the candidate outside its box (search coordinates).
-    pub bounds: f64,
+    Bounds,
     /// robustness x mean over the push cases of 0 (back to alternation within 3 s), 1
     /// (stepping out of alternation), 1.5 (stalled) or 2 (fallen).
-    #[serde(default)]
-    pub robustness: f64,
+    Robustness,
     /// psi_steps x the same mean over the abrupt Psi steps (lag judged on both sides).
-    #[serde(default)]
-    pub psi_steps: f64,
+    PsiSteps,
     /// limit_share x the largest joint-limit share above 5 %, per run.
-    #[serde(default)]
-    pub limit_share: f64,
+    LimitShare,
     /// force x the largest muscle force above 1.5 fmax (in fmax), per run.
-    #[serde(default)]
-    pub force: f64,
+    Force,
     /// swing_height x the shortfall of the toe's mean peak height in swing below 1.5 cm,
     /// relative, per run.
-    #[serde(default)]
-    pub swing_height: f64,
+    SwingHeight,
+}
+
+impl Part {
+    pub const ALL: [Part; 14] = [
+        Part::Fall,
+        Part::Steps,
+        Part::Alternation,
+        Part::Speed,
+        Part::Monotonic,
+        Part::Clearance,
+        Part::Cat,
+        Part::ShortPeriod,
+        Part::Bounds,
+        Part::Robustness,
+        Part::PsiSteps,
+        Part::LimitShare,
+        Part::Force,
+        Part::SwingHeight,
+    ];
+
+    /// Its name in space files, reports and checkpoints.
+    pub fn name(self) -> &'static str {
+        match self {
+            Part::Fall => "fall",
+            Part::Steps => "steps",
+            Part::Alternation => "alternation",
+            Part::Speed => "speed",
+            Part::Monotonic => "monotonic",
+            Part::Clearance => "clearance",
+            Part::Cat => "cat",
+            Part::ShortPeriod => "short_period",
+            Part::Bounds => "bounds",
+            Part::Robustness => "robustness",
+            Part::PsiSteps => "psi_steps",
+            Part::LimitShare => "limit_share",
+            Part::Force => "force",
+            Part::SwingHeight => "swing_height",
+        }
+    }
+}
+
+/// One number per part: a weight, or a part's weighted value.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PerPart([f64; Part::ALL.len()]);
+
+impl std::ops::Index<Part> for PerPart {
+    type Output = f64;
+    fn index(&self, p: Part) -> &f64 {
+        &self.0[p as usize]
+    }
+}
+
+impl std::ops::IndexMut<Part> for PerPart {
+    fn index_mut(&mut self, p: Part) -> &mut f64 {
+        &mut self.0[p as usize]
+    }
+}
+
+impl PerPart {
+    /// Each value by its part's name, in [`Part::ALL`] order.
+    pub fn named(&self) -> impl Iterator<Item = (&'static str, f64)> + '_ {
+        Part::ALL.iter().map(|&p| (p.name(), self[p]))
+    }
+
+    /// These values with the named ones replaced; an unknown name is an error.
+    fn with(mut self, named: std::collections::BTreeMap<String, f64>) -> Result<Self, String> {
+        for (name, v) in named {
+            let Some(&p) = Part::ALL.iter().find(|p| p.name() == name) else {
+                let names: Vec<&str> = Part::ALL.iter().map(|p| p.name()).collect();
+                return Err(format!(
+                    "unknown part `{name}`, expected one of {}",
+                    names.join(", ")
+                ));
+            };
+            self[p] = v;
+        }
+        Ok(self)
+    }
+
+    /// As a JSON object by part name, after `total` if given.
+    fn serialize_with<S: serde::Serializer>(
+        &self,
+        total: Option<f64>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(None)?;
+        if let Some(t) = total {
+            m.serialize_entry("total", &t)?;
+        }
+        for (name, v) in self.named() {
+            m.serialize_entry(name, &v)?;
+        }
+        m.end()
+    }
+}
+
+/// The objective's value: its parts (weighted) and their sum, `total`. In JSON one object,
+/// `total` and each part by name (a part missing from an older file is 0).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Parts {
+    pub total: f64,
+    pub by: PerPart,
+}
+
+impl std::ops::Index<Part> for Parts {
+    type Output = f64;
+    fn index(&self, p: Part) -> &f64 {
+        &self.by[p]
+    }
+}
+
+impl std::ops::IndexMut<Part> for Parts {
+    fn index_mut(&mut self, p: Part) -> &mut f64 {
+        &mut self.by[p]
+    }
+}
+
+impl Serialize for Parts {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.by.serialize_with(Some(self.total), s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Parts {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let mut named = std::collections::BTreeMap::<String, f64>::deserialize(d)?;
+        let total = named
+            .remove("total")
+            .ok_or_else(|| serde::de::Error::missing_field("total"))?;
+        let by = PerPart::default()
+            .with(named)
+            .map_err(serde::de::Error::custom)?;
+        Ok(Parts { total, by })
+    }
 }
 
 impl Parts {
     fn sum(&mut self) {
-        self.total = self.named()[1..].iter().map(|(_, v)| v).sum();
-    }
-
-    pub fn named(&self) -> [(&'static str, f64); 15] {
-        [
-            ("total", self.total),
-            ("fall", self.fall),
-            ("steps", self.steps),
-            ("alternation", self.alternation),
-            ("speed", self.speed),
-            ("monotonic", self.monotonic),
-            ("clearance", self.clearance),
-            ("cat", self.cat),
-            ("short_period", self.short_period),
-            ("bounds", self.bounds),
-            ("robustness", self.robustness),
-            ("psi_steps", self.psi_steps),
-            ("limit_share", self.limit_share),
-            ("force", self.force),
-            ("swing_height", self.swing_height),
-        ]
+        self.total = self.by.0.iter().sum();
     }
 
     fn short(&self) -> String {
-        self.named()[1..]
-            .iter()
+        self.by
+            .named()
             .filter(|(_, v)| *v != 0.0)
             .map(|(n, v)| format!("{n} {v:.1}"))
             .collect::<Vec<_>>()
@@ -667,12 +768,12 @@ pub fn evaluate(params: &ParamSet, o: &Objective) -> Result<Evaluation> {
         .par_iter()
         .map(|&psi| measure(params, o, psi))
         .collect::<Result<_>>()?;
-    let pushes = if o.weights.robustness > 0.0 {
+    let pushes = if o.weights[Part::Robustness] > 0.0 {
         push_outcomes(params, o)?
     } else {
         Vec::new()
     };
-    let psi_steps = if o.weights.psi_steps > 0.0 {
+    let psi_steps = if o.weights[Part::PsiSteps] > 0.0 {
         crate::accept::psi_steps(
             params,
             o.dt_s,
@@ -693,11 +794,11 @@ pub fn evaluate(params: &ParamSet, o: &Objective) -> Result<Evaluation> {
         .collect::<Result<_>>()?;
     let mut parts = score(&runs, o);
     let w = &o.weights;
-    parts.robustness = w.robustness * penalty(&pushes);
-    parts.psi_steps = w.psi_steps * penalty(&psi_steps);
-    parts.fall += high_runs
+    parts[Part::Robustness] = w[Part::Robustness] * penalty(&pushes);
+    parts[Part::PsiSteps] = w[Part::PsiSteps] * penalty(&psi_steps);
+    parts[Part::Fall] += high_runs
         .iter()
-        .map(|r| w.fall * (1.0 - r.walked_s / o.duration_s).max(0.0))
+        .map(|r| w[Part::Fall] * (1.0 - r.walked_s / o.duration_s).max(0.0))
         .sum::<f64>();
     parts.sum();
     Ok(Evaluation {
@@ -750,7 +851,7 @@ pub fn score(runs: &[RunFigures], o: &Objective) -> Parts {
     let window = o.duration_s - o.window_start_s;
     let mut s = Parts::default();
     for r in runs {
-        s.fall += w.fall * (1.0 - r.walked_s / o.duration_s).max(0.0);
+        s[Part::Fall] += w[Part::Fall] * (1.0 - r.walked_s / o.duration_s).max(0.0);
         let mut steps = (STEPS_PER_S * window - r.steps as f64).max(0.0);
         if r.steps > 0 {
             if o.step_quality {
@@ -758,23 +859,23 @@ pub fn score(runs: &[RunFigures], o: &Objective) -> Parts {
                     + (MIN_AEP_M - r.aep_m).max(0.0) / 0.05;
             }
             let t = r.period_s.max(1e-3);
-            s.cat += w.cat
+            s[Part::Cat] += w[Part::Cat]
                 * ((r.swing_s - cat::swing(t)).powi(2) + (r.stance_s - cat::stance(t)).powi(2))
                 / (t * t);
             let t_min = cat::T_RANGE.0;
-            s.short_period += w.short_period * ((t_min - t) / t_min).max(0.0).powi(2);
+            s[Part::ShortPeriod] += w[Part::ShortPeriod] * ((t_min - t) / t_min).max(0.0).powi(2);
         }
-        s.steps += w.steps * steps;
-        s.alternation += w.alternation * r.phase_lag.map_or(0.5, |l| (l - 0.5).abs());
-        s.speed += w.speed * (r.speed_m_s - Objective::target_speed(r.psi)).powi(2);
-        s.clearance += w.clearance * (1.0 - r.clearance);
-        s.limit_share += w.limit_share * (r.worst_limit_share - 0.05).max(0.0);
-        s.force += w.force * (r.worst_force_over_fmax - 1.5).max(0.0);
-        s.swing_height += w.swing_height * (1.0 - r.toe_clearance_m / 0.015).max(0.0);
+        s[Part::Steps] += w[Part::Steps] * steps;
+        s[Part::Alternation] += w[Part::Alternation] * r.phase_lag.map_or(0.5, |l| (l - 0.5).abs());
+        s[Part::Speed] += w[Part::Speed] * (r.speed_m_s - Objective::target_speed(r.psi)).powi(2);
+        s[Part::Clearance] += w[Part::Clearance] * (1.0 - r.clearance);
+        s[Part::LimitShare] += w[Part::LimitShare] * (r.worst_limit_share - 0.05).max(0.0);
+        s[Part::Force] += w[Part::Force] * (r.worst_force_over_fmax - 1.5).max(0.0);
+        s[Part::SwingHeight] += w[Part::SwingHeight] * (1.0 - r.toe_clearance_m / 0.015).max(0.0);
     }
     for pair in runs.windows(2) {
-        s.monotonic +=
-            w.monotonic * (MIN_RISE_M_S - (pair[1].speed_m_s - pair[0].speed_m_s)).max(0.0);
+        s[Part::Monotonic] +=
+            w[Part::Monotonic] * (MIN_RISE_M_S - (pair[1].speed_m_s - pair[0].speed_m_s)).max(0.0);
     }
     s.sum();
     s
@@ -951,7 +1052,7 @@ fn candidate(space: &Space, u: &[f64]) -> Result<ParamSet> {
 
 /// A candidate's objective: its set's evaluation plus the bounds penalty of its point.
 fn with_bounds(space: &Space, u: &[f64], mut e: Evaluation) -> Evaluation {
-    e.parts.bounds = space.objective.weights.bounds * outside(u);
+    e.parts[Part::Bounds] = space.objective.weights[Part::Bounds] * outside(u);
     e.parts.sum();
     e
 }
@@ -1281,19 +1382,17 @@ impl TuneReport {
             s,
             "## Objective parts\n\n| part | weight | before | after |\n|---|---|---|---|"
         );
-        let weights = [("total", None)]
-            .into_iter()
-            .chain(o.weights.named().map(|(n, w)| (n, Some(w))));
-        for (((name, b), (_, a)), (_, w)) in self
-            .before
-            .parts
-            .named()
-            .iter()
-            .zip(self.after.parts.named())
-            .zip(weights)
-        {
-            let weight = w.map_or(String::new(), |w| format!("{w:?}"));
-            let _ = writeln!(s, "| {name} | {weight} | {b:.3} | {a:.3} |");
+        let (b, a) = (&self.before.parts, &self.after.parts);
+        let _ = writeln!(s, "| total |  | {:.3} | {:.3} |", b.total, a.total);
+        for p in Part::ALL {
+            let _ = writeln!(
+                s,
+                "| {} | {:?} | {:.3} | {:.3} |",
+                p.name(),
+                o.weights[p],
+                b[p],
+                a[p]
+            );
         }
         for (label, e) in [("before", &self.before), ("after", &self.after)] {
             let _ = writeln!(
@@ -1387,9 +1486,9 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         assert_eq!(paths(&s), paths(&default));
-        assert_eq!(s.objective.weights.short_period, 100.0);
-        assert_eq!(s.objective.weights.alternation, 100.0);
-        assert_eq!(default.objective.weights.short_period, 0.0);
+        assert_eq!(s.objective.weights[Part::ShortPeriod], 100.0);
+        assert_eq!(s.objective.weights[Part::Alternation], 100.0);
+        assert_eq!(default.objective.weights[Part::ShortPeriod], 0.0);
     }
 
     #[test]
@@ -1407,10 +1506,10 @@ mod tests {
         }
         let w = &s.objective.weights;
         // No cat data and no trend of the study in the objective.
-        assert_eq!((w.cat, w.short_period), (0.0, 0.0));
+        assert_eq!((w[Part::Cat], w[Part::ShortPeriod]), (0.0, 0.0));
         assert!(!s.objective.step_quality);
-        assert!(w.robustness > 0.0 && w.psi_steps > 0.0 && w.limit_share > 0.0);
-        assert!(w.swing_height > 0.0 && s.objective.high_psi.contains(&1.0));
+        assert!(w[Part::Robustness] > 0.0 && w[Part::PsiSteps] > 0.0 && w[Part::LimitShare] > 0.0);
+        assert!(w[Part::SwingHeight] > 0.0 && s.objective.high_psi.contains(&1.0));
         let p = &s.objective.pushes;
         assert!(p.phases >= 8 && p.impulses.len() >= 2);
     }
@@ -1515,17 +1614,21 @@ mod tests {
         // The physiological space's parts: joint-limit share above 5 %, force above 1.5
         // fmax; and without step_quality a short swing costs nothing.
         let mut o2 = Objective::default();
-        (o2.weights.limit_share, o2.weights.force, o2.step_quality) = (100.0, 20.0, false);
+        (
+            o2.weights[Part::LimitShare],
+            o2.weights[Part::Force],
+            o2.step_quality,
+        ) = (100.0, 20.0, false);
         let mut r = perfect.clone();
         r[0].worst_limit_share = 0.15;
         r[1].worst_force_over_fmax = 2.0;
         r[2].swing_s = 0.05;
         let s = score(&r, &o2);
-        assert!((s.limit_share - 10.0).abs() < 1e-9, "{s:?}");
-        assert!((s.force - 10.0).abs() < 1e-9, "{s:?}");
-        assert_eq!(s.steps, 0.0);
+        assert!((s[Part::LimitShare] - 10.0).abs() < 1e-9, "{s:?}");
+        assert!((s[Part::Force] - 10.0).abs() < 1e-9, "{s:?}");
+        assert_eq!(s[Part::Steps], 0.0);
         o2.step_quality = true;
-        assert!(score(&r, &o2).steps > 0.0);
+        assert!(score(&r, &o2)[Part::Steps] > 0.0);
         let mut r = perfect.clone();
         r[0] = RunFigures {
             fallen: true,
@@ -1538,42 +1641,71 @@ mod tests {
             ..r[0].clone()
         };
         let s = score(&r, &o);
-        assert!((s.fall - 75.0).abs() < 1e-9);
-        assert!((s.steps - 35.0).abs() < 1e-9);
-        assert!((s.alternation - 5.0).abs() < 1e-9);
-        assert!((s.clearance - 10.0).abs() < 1e-9);
-        assert_eq!((s.speed, s.cat, s.monotonic), (0.0, 0.0, 0.0));
+        assert!((s[Part::Fall] - 75.0).abs() < 1e-9);
+        assert!((s[Part::Steps] - 35.0).abs() < 1e-9);
+        assert!((s[Part::Alternation] - 5.0).abs() < 1e-9);
+        assert!((s[Part::Clearance] - 10.0).abs() < 1e-9);
+        assert_eq!(
+            (s[Part::Speed], s[Part::Cat], s[Part::Monotonic]),
+            (0.0, 0.0, 0.0)
+        );
         // Slower at higher Psi: the monotonicity part.
         let mut r = perfect.clone();
         r[3].speed_m_s = r[2].speed_m_s - 0.1;
         let s = score(&r, &o);
-        assert!((s.monotonic - 20.0 * 0.12).abs() < 1e-9, "{s:?}");
+        assert!((s[Part::Monotonic] - 20.0 * 0.12).abs() < 1e-9, "{s:?}");
         assert!(
-            (s.speed - 50.0 * (Objective::target_speed(0.45) - r[3].speed_m_s).powi(2)).abs()
+            (s[Part::Speed] - 50.0 * (Objective::target_speed(0.45) - r[3].speed_m_s).powi(2))
+                .abs()
                 < 1e-9
         );
         // A hop of short cycles, weighed only when the space asks for it.
         let mut r = perfect.clone();
         r[1].period_s = 0.285;
-        assert_eq!(score(&r, &o).short_period, 0.0);
-        let o = Objective {
-            weights: Weights {
-                short_period: 100.0,
-                ..Weights::default()
-            },
-            ..Objective::default()
-        };
-        assert!((score(&r, &o).short_period - 100.0 * 0.25).abs() < 1e-9);
-        assert_eq!(score(&perfect, &o).short_period, 0.0);
+        assert_eq!(score(&r, &o)[Part::ShortPeriod], 0.0);
+        let mut o = Objective::default();
+        o.weights[Part::ShortPeriod] = 100.0;
+        assert!((score(&r, &o)[Part::ShortPeriod] - 100.0 * 0.25).abs() < 1e-9);
+        assert_eq!(score(&perfect, &o)[Part::ShortPeriod], 0.0);
+    }
+
+    #[test]
+    fn parts_and_weights_read_and_write_the_files_of_before_the_part_enum() {
+        // A checkpoint and a space file written when parts and weights were structs.
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../params/physio-p3.checkpoint.json"
+        );
+        let text = std::fs::read_to_string(path).unwrap();
+        let ck: Checkpoint = parse_json(&text).unwrap();
+        assert_eq!(serde_json::to_string_pretty(&ck).unwrap(), text);
+        let best = ck.best.evaluation.as_ref().unwrap().parts;
+        assert!(
+            best[Part::Speed] > 40.0 && best[Part::Clearance] > 20.0,
+            "{best:?}"
+        );
+        let space = Space::load(Some(Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../tune/space-physio3.json"
+        ))))
+        .unwrap();
+        assert_eq!(space.objective.weights[Part::Speed], 500.0);
+        assert_eq!(space.objective.weights[Part::Cat], 0.0);
+        // A part missing from an older file is 0; an unknown name is refused, named.
+        let p: Parts = serde_json::from_str(r#"{"total": 1.0, "fall": 1.0}"#).unwrap();
+        assert_eq!(
+            (p.total, p[Part::Fall], p[Part::SwingHeight]),
+            (1.0, 1.0, 0.0)
+        );
+        let e = serde_json::from_str::<Weights>(r#"{"falls": 1.0}"#).unwrap_err();
+        assert!(e.to_string().contains("unknown part `falls`"), "{e}");
     }
 
     /// A cheap stand-in for the simulation, so the driver's checkpointing can be tested fast.
     fn sphere(u: &[f64]) -> Result<Evaluation> {
         let f: f64 = u.iter().map(|x| (x - 0.3).powi(2)).sum();
-        let mut parts = Parts {
-            speed: f,
-            ..Parts::default()
-        };
+        let mut parts = Parts::default();
+        parts[Part::Speed] = f;
         parts.sum();
         Ok(Evaluation {
             parts,
