@@ -65,6 +65,37 @@ struct Passive {
     limits: [(f64, f64); 3],
 }
 
+/// A body a push can act on, resolved once from its name (`support`, `spine`, `pelvis`,
+/// `<leg>/<link>`, as `sim::BODY_NAMES` lists them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BodyPart {
+    Support,
+    Spine,
+    Pelvis,
+    /// A leg's link: indices into [`LEGS`] and [`LINKS`].
+    Link {
+        leg: usize,
+        link: usize,
+    },
+}
+
+impl BodyPart {
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "support" => Some(BodyPart::Support),
+            "spine" => Some(BodyPart::Spine),
+            "pelvis" => Some(BodyPart::Pelvis),
+            _ => {
+                let (leg, link) = name.split_once('/')?;
+                Some(BodyPart::Link {
+                    leg: LEGS.iter().position(|n| *n == leg)?,
+                    link: LINKS.iter().position(|n| *n == link)?,
+                })
+            }
+        }
+    }
+}
+
 pub struct Body {
     world: PhysicsWorld,
     ground_collider: ColliderHandle,
@@ -505,33 +536,26 @@ impl Body {
         self.pose_of(self.legs[leg].links[link])
     }
 
-    /// A named body for perturbations: `support`, `spine`, `pelvis`, `<leg>/<link>`.
-    /// Returns the handle and the world point where the push acts.
-    pub fn push_point(&self, name: &str) -> Option<(RigidBodyHandle, Vector)> {
+    /// The body a push acts on and the world point where it acts.
+    pub fn push_point(&self, part: BodyPart) -> (RigidBodyHandle, Vector) {
         let trunk_point = |local: Vector| {
             let p = self.trunk_pose();
             Vector::new(p.x, p.y) + rot(local, p.angle)
         };
-        match name {
-            "support" => Some((self.support, self.world.bodies[self.support].translation())),
-            "spine" => Some((self.trunk, trunk_point(self.spine_centre_local))),
-            "pelvis" => Some((self.trunk, trunk_point(self.hip_local))),
-            _ => {
-                let (leg, link) = name.split_once('/')?;
-                let l = LEGS.iter().position(|n| *n == leg)?;
-                let k = LINKS.iter().position(|n| *n == link)?;
-                let h = self.legs[l].links[k];
-                Some((h, self.world.bodies[h].center_of_mass()))
+        match part {
+            BodyPart::Support => (self.support, self.world.bodies[self.support].translation()),
+            BodyPart::Spine => (self.trunk, trunk_point(self.spine_centre_local)),
+            BodyPart::Pelvis => (self.trunk, trunk_point(self.hip_local)),
+            BodyPart::Link { leg, link } => {
+                let h = self.legs[leg].links[link];
+                (h, self.world.bodies[h].center_of_mass())
             }
         }
     }
 
-    pub fn add_force(&mut self, name: &str, f: [f64; 2]) -> bool {
-        let Some((h, at)) = self.push_point(name) else {
-            return false;
-        };
+    pub fn add_force(&mut self, part: BodyPart, f: [f64; 2]) {
+        let (h, at) = self.push_point(part);
         self.world.bodies[h].add_force_at_point(Vector::new(f[0], f[1]), at, false);
-        true
     }
 
     /// True if rapier quarantined a body (NaN or infinite state).

@@ -5,7 +5,7 @@
 //! 2. apply muscle, passive and external torques/forces; step the physics to t + dt;
 //! 3. step both controllers with s(t), giving a(t + dt); detect events and falls.
 
-use crate::body::{Body, Pose2, LEGS, LINKS};
+use crate::body::{Body, BodyPart, Pose2, LEGS, LINKS};
 use crate::controller::{LegController, Phase};
 use crate::gait::Gait;
 use crate::mechanics::{Mechanics, MechanicsReport};
@@ -284,7 +284,7 @@ impl Observation {
 
 #[derive(Debug, Clone)]
 struct Force {
-    body: String,
+    body: BodyPart,
     f: [f64; 2],
     until: f64,
 }
@@ -313,7 +313,7 @@ pub struct Simulation {
     stim_until: [f64; 2],
     stim_ms: f64,
     forces: Vec<Force>,
-    impulses: Vec<(String, [f64; 2])>,
+    impulses: Vec<(BodyPart, [f64; 2])>,
     /// Pushes accepted since the last step, reported as events of the next one.
     pushed: Vec<(&'static str, Push)>,
     contact: [bool; 2],
@@ -498,10 +498,11 @@ impl Simulation {
     /// Apply a perturbation to a named body from the next step boundary.
     pub fn push(&mut self, body: &str, push: Push) -> Result<(), InputError> {
         let body = push.check(body)?;
+        let part = BodyPart::parse(body).expect("every body name resolves");
         match push {
-            Push::Impulse { impulse } => self.impulses.push((body.to_string(), impulse)),
+            Push::Impulse { impulse } => self.impulses.push((part, impulse)),
             Push::Force { force, duration_s } => self.forces.push(Force {
-                body: body.to_string(),
+                body: part,
                 f: force,
                 until: self.t + duration_s,
             }),
@@ -525,7 +526,10 @@ impl Simulation {
 
     /// Where a push on a named body acts (world, m), or None for an unknown body.
     pub fn push_point(&self, body: &str) -> Option<[f64; 2]> {
-        self.body.push_point(body).map(|(_, p)| [p.x, p.y])
+        BodyPart::parse(body).map(|b| {
+            let (_, p) = self.body.push_point(b);
+            [p.x, p.y]
+        })
     }
 
     fn sensors(&self, leg: usize, q: &[f64; 3], qd: &[f64; 3]) -> ([MuscleState; 7], Sensors) {
@@ -564,12 +568,12 @@ impl Simulation {
         // An impulse is delivered as a force over this one step: rapier recomputes the
         // velocities of multibody links from the joint velocities, so a velocity change
         // applied to a link directly would be lost.
-        for (name, j) in std::mem::take(&mut self.impulses) {
-            self.body.add_force(&name, [j[0] / self.dt, j[1] / self.dt]);
+        for (part, j) in std::mem::take(&mut self.impulses) {
+            self.body.add_force(part, [j[0] / self.dt, j[1] / self.dt]);
         }
         self.forces.retain(|f| f.until > self.t);
         for f in &self.forces {
-            self.body.add_force(&f.body, f.f);
+            self.body.add_force(f.body, f.f);
         }
         let mut sensors = [Sensors::default(); 2];
         for leg in 0..2 {
@@ -809,4 +813,25 @@ fn check_vec(field: &'static str, v: [f64; 2], max: f64) -> Result<(), InputErro
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_accepted_body_name_resolves_to_its_own_part() {
+        let parts: Vec<BodyPart> = BODY_NAMES
+            .iter()
+            .map(|n| BodyPart::parse(n).unwrap_or_else(|| panic!("{n}")))
+            .collect();
+        for (i, a) in parts.iter().enumerate() {
+            assert!(parts[i + 1..].iter().all(|b| b != a), "{}", BODY_NAMES[i]);
+        }
+        assert_eq!(
+            BodyPart::parse("right/shank"),
+            Some(BodyPart::Link { leg: 1, link: 1 })
+        );
+        assert_eq!(BodyPart::parse("right/tail"), None);
+    }
 }
