@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The colours server/src/rerun_log.rs draws with (RGB): the legs, the trunk, and the
+/// The colours server/src/output/rerun_log.rs draws with (RGB): the legs, the trunk, and the
 /// palette of the time series.
 const LEFT: [u8; 3] = [0x1f, 0x77, 0xb4];
 const RIGHT: [u8; 3] = [0xd6, 0x27, 0x28];

@@ -1,8 +1,8 @@
 //! `felis bench --live` and `--load`: the live loop's pacing, latency and logging cost,
 //! and the server under concurrent clients. Figures for the README, measured in release.
 
-use crate::live::AUTO_START_S;
-use crate::{api, live, rerun_log};
+use crate::serve::live::AUTO_START_S;
+use crate::{output::rerun_log, serve::api, serve::live};
 use anyhow::{bail, Result};
 use felis_sim::experiment::{self, Protocol, Report};
 use felis_sim::ParamSet;

@@ -1,22 +1,19 @@
 //! `felis`: the command-line front of Felis: the live server, headless runs, sweeps and
 //! benchmarks.
 
-mod accept;
-mod api;
+// The wings: each a folder with its own modules; main parses the command line and
+// dispatches, and nothing imports it.
 mod bench;
-mod blueprint;
 mod catalog;
-mod channels;
-mod cmaes;
-mod live;
-mod plot;
-mod provenance;
-mod report;
-mod rerun_log;
-mod slurm;
-mod table;
-mod tune;
-mod web;
+mod output;
+mod serve;
+mod study;
+mod tuning;
+
+use output::{provenance, rerun_log, table};
+use serve::{api, live};
+use study::{accept, report};
+use tuning::{slurm, tune};
 
 use anyhow::{bail, Context, Result};
 use catalog::{experiment_params, load_params};

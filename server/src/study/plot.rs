@@ -162,7 +162,7 @@ fn register_font() -> Result<()> {
         plotters::style::register_font(
             FONT,
             FontStyle::Normal,
-            include_bytes!("../assets/DejaVuSans.ttf"),
+            include_bytes!("../../assets/DejaVuSans.ttf"),
         )
         .is_ok()
     });

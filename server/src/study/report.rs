@@ -5,7 +5,7 @@
 //! Everything here is a function of the protocol files and parameter sets: no clocks, no
 //! host names, so two runs write the same files.
 
-use crate::plot::{self, Band, Chart, Panel, Series, Style};
+use crate::study::plot::{self, Band, Chart, Panel, Series, Style};
 use anyhow::{Context, Result};
 use felis_sim::experiment::{self, Experiment, ParamsSource, Protocol, Report};
 use felis_sim::study::{self, cat, STUDY_PSI, STUDY_SPEED};
@@ -18,12 +18,12 @@ use std::path::Path;
 
 /// The shipped protocols, embedded so `felis` finds them from any folder.
 pub const EMBEDDED: [(&str, &str); 4] = [
-    ("fig9", include_str!("../../experiments/fig9.json")),
-    ("sweep", include_str!("../../experiments/sweep.json")),
-    ("perturb", include_str!("../../experiments/perturb.json")),
+    ("fig9", include_str!("../../../experiments/fig9.json")),
+    ("sweep", include_str!("../../../experiments/sweep.json")),
+    ("perturb", include_str!("../../../experiments/perturb.json")),
     (
         "oscillator",
-        include_str!("../../experiments/oscillator.json"),
+        include_str!("../../../experiments/oscillator.json"),
     ),
 ];
 
@@ -1266,7 +1266,11 @@ pub fn compute(quiet: bool, params: Option<ParamsSource>) -> Result<Results> {
 
 /// Write results.json, results.md and the figures into `dir`.
 /// `provenance`: what made the report (its default set, overrides and command).
-pub fn write(r: &Results, dir: &Path, provenance: &crate::provenance::Provenance) -> Result<()> {
+pub fn write(
+    r: &Results,
+    dir: &Path,
+    provenance: &crate::output::provenance::Provenance,
+) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let sweep = &r.sweep.1;
     let pushes = push_responses(&r.perturb.1);
@@ -1351,7 +1355,7 @@ fn markdown(
     found: &[Finding],
     pushes: &[PushResponse],
     osc: &OscillatorResult,
-    provenance: &crate::provenance::Provenance,
+    provenance: &crate::output::provenance::Provenance,
 ) -> String {
     let mut m = String::new();
     let sweep = &r.sweep.1;

@@ -3,8 +3,8 @@
 //! sequence), decimated: the stick figure at ~60 Hz, the traces at a configurable rate
 //! (default 200 Hz). Series names and colours are logged once, as static data.
 
-use crate::blueprint::{self, Pane};
-use crate::channels::{neuron_groups, CHANNELS};
+use crate::output::blueprint::{self, Pane};
+use crate::output::channels::{neuron_groups, CHANNELS};
 use felis_sim::body::LEGS;
 use felis_sim::{Event, Push, Simulation};
 use rerun::blueprint::components::ContainerKind;
@@ -173,8 +173,11 @@ fn describe_recording(
     rec.send_property(
         "felis",
         &text_values(&[
-            ("version", crate::provenance::VERSION.to_string()),
-            ("git_revision", crate::provenance::GIT_REVISION.to_string()),
+            ("version", crate::output::provenance::VERSION.to_string()),
+            (
+                "git_revision",
+                crate::output::provenance::GIT_REVISION.to_string(),
+            ),
             ("command_line", command_line()),
         ]),
     )?;

@@ -10,32 +10,32 @@ const FILES: &[(&str, &str, &[u8])] = &[
     (
         "/",
         "text/html; charset=utf-8",
-        include_bytes!("../../web/index.html"),
+        include_bytes!("../../../web/index.html"),
     ),
     (
         "/web/app.js",
         "text/javascript; charset=utf-8",
-        include_bytes!("../../web/app.js"),
+        include_bytes!("../../../web/app.js"),
     ),
     (
         "/web/style.css",
         "text/css; charset=utf-8",
-        include_bytes!("../../web/style.css"),
+        include_bytes!("../../../web/style.css"),
     ),
     (
         "/web/vendor/uplot/uPlot.iife.min.js",
         "text/javascript; charset=utf-8",
-        include_bytes!("../../web/vendor/uplot/uPlot.iife.min.js"),
+        include_bytes!("../../../web/vendor/uplot/uPlot.iife.min.js"),
     ),
     (
         "/web/vendor/uplot/uPlot.min.css",
         "text/css; charset=utf-8",
-        include_bytes!("../../web/vendor/uplot/uPlot.min.css"),
+        include_bytes!("../../../web/vendor/uplot/uPlot.min.css"),
     ),
     (
         "/web/vendor/uplot/LICENSE",
         "text/plain; charset=utf-8",
-        include_bytes!("../../web/vendor/uplot/LICENSE"),
+        include_bytes!("../../../web/vendor/uplot/LICENSE"),
     ),
 ];
 

@@ -217,7 +217,7 @@ impl Slurm {
     /// gave it (the node's cores are shared with other tasks).
     fn script(&self, tasks: &[Vec<String>]) -> String {
         let mut s = String::from(
-            "#!/bin/sh\n# Written by felis (server/src/slurm.rs): task i of the array runs line i.\n\
+            "#!/bin/sh\n# Written by felis (server/src/tuning/slurm.rs): task i of the array runs line i.\n\
              export RAYON_NUM_THREADS=\"${SLURM_CPUS_PER_TASK:-1}\"\n\
              case \"$SLURM_ARRAY_TASK_ID\" in\n",
         );

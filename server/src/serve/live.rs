@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
-use crate::rerun_log::{self, About, Logger, Tracing};
+use crate::output::rerun_log::{self, About, Logger, Tracing};
 
 /// When `felis serve` evokes the first step by itself (simulated s): the same early start
 /// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the

@@ -2,7 +2,7 @@
 //! units, written as CSV or Parquet by the file's extension. Columns are the Rerun
 //! traces' channels (`channels::CHANNELS`), so both outputs hold the same series.
 
-use crate::channels::{neuron_groups, neuron_name, CHANNELS};
+use crate::output::channels::{neuron_groups, neuron_name, CHANNELS};
 use anyhow::{bail, Context, Result};
 use felis_sim::body::LEGS;
 use felis_sim::Simulation;

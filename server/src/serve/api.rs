@@ -2,7 +2,7 @@
 //! simulation thread, answer. Every error is `{"error": "...", "field": "..."}` with a 4xx
 //! status (5xx only if the simulation thread is gone).
 
-use crate::live::{Command, CommandError, Live, Rate, RATE_RANGE};
+use crate::serve::live::{Command, CommandError, Live, Rate, RATE_RANGE};
 use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::StatusCode;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
@@ -489,7 +489,7 @@ async fn get_recording(
         .into_response())
 }
 
-#[utoipa::path(get, path = "/api/state", responses((status = 200, description = "the latest state: time, Psi, rate, pause, recording, status, the support, each leg and the stick figure", body = crate::live::State)))]
+#[utoipa::path(get, path = "/api/state", responses((status = 200, description = "the latest state: time, Psi, rate, pause, recording, status, the support, each leg and the stick figure", body = crate::serve::live::State)))]
 async fn state(State(st): State<AppState>) -> Response {
     let json = st.live.snapshot.borrow().state_json.clone();
     (
@@ -499,7 +499,7 @@ async fn state(State(st): State<AppState>) -> Response {
         .into_response()
 }
 
-#[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = crate::live::Metrics)))]
+#[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = crate::serve::live::Metrics)))]
 async fn metrics(State(st): State<AppState>) -> Json<Value> {
     Json(serde_json::to_value(&st.live.snapshot.borrow().metrics).expect("serialises"))
 }
@@ -632,7 +632,7 @@ pub fn router(st: AppState) -> Router {
     let (api, _) = routes().split_for_parts();
     api
         // The dashboard: `/` and its files under `/web/`; any other route is a JSON 404.
-        .merge(crate::web::routes())
+        .merge(crate::serve::web::routes())
         .fallback(not_found)
         .method_not_allowed_fallback(|| async {
             ApiError::new(

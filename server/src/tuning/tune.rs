@@ -1,4 +1,4 @@
-//! `felis tune`: automatic parameter tuning with CMA-ES ([`crate::cmaes`]).
+//! `felis tune`: automatic parameter tuning with CMA-ES ([`crate::tuning::cmaes`]).
 //!
 //! A *space file* (`tune/space.json`) names the free parameters by their dotted path in a
 //! base set, with bounds, and optionally the objective's settings. The search runs in
@@ -8,8 +8,8 @@
 //! parts computed from headless runs at several Psi values; it is a pure function of the
 //! parameter set, so the search is a function of (space file, seed, budget).
 
-use crate::cmaes::{self, Cmaes};
-use crate::slurm;
+use crate::tuning::cmaes::{self, Cmaes};
+use crate::tuning::slurm;
 use anyhow::{bail, Context, Result};
 use felis_sim::experiment::{self, Protocol};
 use felis_sim::params::{parse_json, Source, P};
@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 /// from any folder.
 pub const DEFAULT_SPACE: (&str, &str) = (
     "tune/space-physio2.json",
-    include_str!("../../tune/space-physio2.json"),
+    include_str!("../../../tune/space-physio2.json"),
 );
 
 // ----- The space file ----------------------------------------------------------------
@@ -774,7 +774,7 @@ pub fn evaluate(params: &ParamSet, o: &Objective) -> Result<Evaluation> {
         Vec::new()
     };
     let psi_steps = if o.weights[Part::PsiSteps] > 0.0 {
-        crate::accept::psi_steps(
+        crate::study::accept::psi_steps(
             params,
             o.dt_s,
             &o.psi_steps,
@@ -813,7 +813,7 @@ pub fn evaluate(params: &ParamSet, o: &Objective) -> Result<Evaluation> {
 /// The push scan's outcomes; a gait that does not settle into a cycle fails every case.
 fn push_outcomes(params: &ParamSet, o: &Objective) -> Result<Vec<robustness::Outcome>> {
     let ps = &o.pushes;
-    let (_, results) = crate::accept::push_scan(
+    let (_, results) = crate::study::accept::push_scan(
         params,
         o.dt_s,
         &ps.psi,
@@ -1253,7 +1253,7 @@ fn finish(space: &Space, ck: &Checkpoint, a: &Args, name: &str, wall_s: f64) -> 
     }
     let description = format!(
         "{} from `{}` by felis tune (felis {}, git {}; CMA-ES, seed {}, {} evaluations over {}); only the free values of the space file change.",
-        name, space.base_name, crate::provenance::VERSION, crate::provenance::GIT_REVISION, a.seed, ck.evaluations, space.origin
+        name, space.base_name, crate::output::provenance::VERSION, crate::output::provenance::GIT_REVISION, a.seed, ck.evaluations, space.origin
     );
     let doc = serde_json::json!({"name": name, "description": description,
         "base": space.base_name, "overrides": overrides});
@@ -1283,7 +1283,7 @@ fn finish(space: &Space, ck: &Checkpoint, a: &Args, name: &str, wall_s: f64) -> 
         after,
         changes,
         history: ck.history.clone(),
-        provenance: crate::provenance::Provenance::of(&set, &[]),
+        provenance: crate::output::provenance::Provenance::of(&set, &[]),
     };
     let stem = a.out.with_extension("");
     let json_path = PathBuf::from(format!("{}.report.json", stem.display()));
@@ -1350,7 +1350,7 @@ pub struct TuneReport {
     pub changes: Vec<Change>,
     pub history: Vec<Generation>,
     /// What wrote it: Felis's version and revision, the tuned set's hash, the command.
-    pub provenance: crate::provenance::Provenance,
+    pub provenance: crate::output::provenance::Provenance,
 }
 
 impl TuneReport {
