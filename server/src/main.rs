@@ -618,7 +618,7 @@ fn record(a: RecordArgs) -> Result<()> {
     let id = format!("felis-{}-{p:?}-{dt:?}", params.name);
     let rec = rerun_log::file_stream(&a.out, &id, None)
         .with_context(|| format!("opening {}", a.out.display()))?;
-    let probe = felis_sim::Simulation::new(params.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let neurons = felis_sim::sim::neuron_names(&params).map_err(|e| anyhow::anyhow!("{e}"))?;
     // Named by its inputs, not by its file: the same inputs give the same recording.
     let what = a.run.experiment.clone().unwrap_or_else(|| {
         let psi: Vec<String> = p.psi_schedule.iter().map(|(_, v)| v.to_string()).collect();
@@ -628,8 +628,7 @@ fn record(a: RecordArgs) -> Result<()> {
         name: format!("felis record: {what}, {} s, {}", p.duration_s, params.name),
         experiment: Some(json!({"experiment": a.run.experiment, "dt_s": dt, "protocol": p})),
     };
-    let mut logger = rerun_log::Logger::new(rec, &probe, a.tracing, &about)?;
-    drop(probe);
+    let mut logger = rerun_log::Logger::new(rec, &params, &neurons, a.tracing, &about)?;
     let (_, t) = timed_run(params, &a.run.common.set.set, dt, &p, |sim, events| {
         logger.log(sim, events)
     })?;

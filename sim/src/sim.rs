@@ -332,6 +332,20 @@ pub struct Simulation {
     neuron_names: Vec<String>,
 }
 
+/// Both legs' neuron names (`LEG/NAME`), in the order of [`Observation::neurons`].
+fn leg_neuron_names(lc: &LegController) -> Vec<String> {
+    LEGS.iter()
+        .flat_map(|leg| lc.neuron_names().iter().map(move |n| format!("{leg}/{n}")))
+        .collect()
+}
+
+/// The neuron names a simulation of `params` has ([`Simulation::neuron_names`]), from
+/// the controller alone: no body is built.
+pub fn neuron_names(params: &ParamSet) -> Result<Vec<String>, ParamError> {
+    let lc = LegController::new(&params.controller, params.sim.dt_ms.value * 1e-3)?;
+    Ok(leg_neuron_names(&lc))
+}
+
 /// How often the support position is sampled for speed (steps of 10 ms).
 const TRACK_EVERY_S: f64 = 0.01;
 
@@ -357,10 +371,7 @@ impl Simulation {
             params.sim.solver_iterations.value as usize,
         );
         let muscles = MuscleSet::from_params(&params.body);
-        let neuron_names = LEGS
-            .iter()
-            .flat_map(|leg| lc.neuron_names().iter().map(move |n| format!("{leg}/{n}")))
-            .collect();
+        let neuron_names = leg_neuron_names(&lc);
         let mut sim = Self {
             dt,
             body,
@@ -833,5 +844,15 @@ mod tests {
             Some(BodyPart::Link { leg: 1, link: 1 })
         );
         assert_eq!(BodyPart::parse("right/tail"), None);
+    }
+
+    #[test]
+    fn neuron_names_without_a_body_are_the_simulations() {
+        for name in ["spec", crate::params::DEFAULT_SET, "oscillator"] {
+            let p = ParamSet::named(name).unwrap();
+            let names = neuron_names(&p).unwrap();
+            assert_eq!(names, Simulation::new(p).unwrap().neuron_names(), "{name}");
+            assert!(names.iter().any(|n| n == "right/npg/E/H"));
+        }
     }
 }

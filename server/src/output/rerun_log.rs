@@ -165,10 +165,9 @@ fn text_values(fields: &[(&'static str, String)]) -> rerun::AnyValues {
 /// Recording name and properties: who made it, from which inputs.
 fn describe_recording(
     rec: &RecordingStream,
-    sim: &Simulation,
+    p: &felis_sim::ParamSet,
     about: &About,
 ) -> rerun::RecordingStreamResult<()> {
-    let p = sim.params();
     rec.send_recording_name(about.name.as_str())?;
     rec.send_property(
         "felis",
@@ -200,16 +199,18 @@ fn describe_recording(
 
 impl Logger {
     /// Log the static parts (properties, series names and colours, figure frame,
-    /// blueprint) and return the logger.
+    /// blueprint) and return the logger, for simulations of `params` (whose neurons are
+    /// `neurons`, `Simulation::neuron_names`).
     pub fn new(
         rec: RecordingStream,
-        sim: &Simulation,
+        params: &felis_sim::ParamSet,
+        neurons: &[String],
         tracing: Tracing,
         about: &About,
     ) -> rerun::RecordingStreamResult<Self> {
-        describe_recording(&rec, sim, about)?;
+        describe_recording(&rec, params, about)?;
         rec.log_static(WORLD, &rerun::Transform3D::from_scale([1.0f32, -1.0, 1.0]))?;
-        let groups = neuron_groups(sim.neuron_names(), tracing.neurons == Trace::All);
+        let groups = neuron_groups(neurons, tracing.neurons == Trace::All);
         for g in &groups {
             styled(&rec, &g.path, &g.series, 0)?;
         }
@@ -261,7 +262,7 @@ impl Logger {
     /// A new simulation on the same stream (a reset): its parameter set in the properties,
     /// and the figure and traces due from its start.
     pub fn restart(&mut self, sim: &Simulation, about: &About) {
-        let _ = describe_recording(&self.rec, sim, about);
+        let _ = describe_recording(&self.rec, sim.params(), about);
         self.next_figure = 0.0;
         self.next_trace = 0.0;
         self.clear_arrow_at = None;

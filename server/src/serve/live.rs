@@ -461,7 +461,13 @@ impl Loop {
         let session = Session::new(&sim, opts.params.clone());
         let live_log = match &opts.rerun {
             None => None,
-            Some(rec) => Some(Logger::new(rec.clone(), &sim, opts.tracing, &live_about())?),
+            Some(rec) => Some(Logger::new(
+                rec.clone(),
+                sim.params(),
+                sim.neuron_names(),
+                opts.tracing,
+                &live_about(),
+            )?),
         };
         let file_log = match &opts.record {
             None => None,
@@ -576,7 +582,14 @@ fn open_recording(
         Some(RECORDING_FLUSH_EVERY),
     )
     .map_err(|e| fail(&e))?;
-    let logger = Logger::new(rec, sim, tracing, &recording_about(name)).map_err(|e| fail(&e))?;
+    let logger = Logger::new(
+        rec,
+        sim.params(),
+        sim.neuron_names(),
+        tracing,
+        &recording_about(name),
+    )
+    .map_err(|e| fail(&e))?;
     Ok(Recording {
         name: name.to_string(),
         path: path.to_path_buf(),

@@ -154,9 +154,8 @@ pub fn run_all(jobs: &[(ParamSet, Option<f64>, Protocol)], quiet: bool) -> Resul
     let runs = jobs
         .par_iter()
         .map(|(params, dt, protocol)| {
-            let probe = Simulation::new(params.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
-            let (mut trace, mut record) = Trace::recorder(probe.neuron_names());
-            drop(probe);
+            let names = felis_sim::sim::neuron_names(params).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let (mut trace, mut record) = Trace::recorder(&names);
             let mut last = 0.0;
             let (sim, report) = experiment::run(params.clone(), *dt, protocol, |sim, ev| {
                 record(&mut trace, sim, ev);
