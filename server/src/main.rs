@@ -17,7 +17,7 @@ use tuning::{slurm, tune};
 
 use anyhow::{bail, Context, Result};
 use catalog::{experiment_params, load_params};
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 use felis_sim::experiment::{self, Protocol, Report};
 use felis_sim::{Leg, ParamSet};
 use provenance::Provenance;
@@ -107,19 +107,11 @@ enum Cmd {
     },
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-enum LegArg {
-    Left,
-    Right,
-}
-
-impl From<LegArg> for Leg {
-    fn from(l: LegArg) -> Self {
-        match l {
-            LegArg::Left => Leg::Left,
-            LegArg::Right => Leg::Right,
-        }
-    }
+/// A leg on the command line, by the sim's own names (`left`, `right`).
+fn leg_arg() -> impl clap::builder::TypedValueParser<Value = Leg> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(felis_sim::body::LEGS)
+        .map(|s| Leg::parse(&s).expect("a leg the sim names"))
 }
 
 #[derive(Args, Clone)]
@@ -137,8 +129,8 @@ struct Common {
     #[arg(long, default_value_t = experiment::DEFAULT_WARMUP_S)]
     warmup: f64,
     /// Which leg's first step is evoked.
-    #[arg(long, value_enum, default_value = "left")]
-    first_leg: LegArg,
+    #[arg(long, value_parser = leg_arg(), default_value = "left")]
+    first_leg: Leg,
     /// When the first step is evoked (s).
     #[arg(long, default_value_t = experiment::DEFAULT_FIRST_STEP_AT)]
     first_step_at: f64,
@@ -153,10 +145,6 @@ impl Common {
     /// The `felis run` arguments of one run at `psi` with the overrides `set` (which
     /// include this command's own `--set`): the same run as a sweep point.
     fn run_args(&self, psi: f64, set: &SetArgs) -> Vec<String> {
-        let leg = self
-            .first_leg
-            .to_possible_value()
-            .expect("every leg has a name");
         let mut v: Vec<String> = [
             "run",
             "--params",
@@ -168,7 +156,7 @@ impl Common {
             "--warmup",
             &self.warmup.to_string(),
             "--first-leg",
-            leg.get_name(),
+            self.first_leg.name(),
             "--first-step-at",
             &self.first_step_at.to_string(),
             "--json",
@@ -476,7 +464,7 @@ fn protocol(common: &Common, schedule: Vec<(f64, f64)>) -> Result<Protocol> {
         psi_ramp_s: 0.0,
         duration_s: common.duration,
         warmup_s: common.warmup,
-        first_leg: common.first_leg.into(),
+        first_leg: common.first_leg,
         first_step_at_s: Some(common.first_step_at),
         perturbations: Vec::new(),
         inputs: Vec::new(),
