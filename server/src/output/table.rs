@@ -247,6 +247,10 @@ pub fn steps(sim: &Simulation) -> Table {
     }
 }
 
+type Engine = rerun::dataframe::QueryEngine<rerun::dataframe::StorageEngine>;
+/// A trace column's source in a recording: its entity and the index in its scalars.
+type Source = (String, usize);
+
 /// A recording's traces as the trace table (`felis export`): one row per step the
 /// recording logged traces at (its trace rate), the columns of `felis run --trace` with
 /// the same values (`rerun_log` logs the same `CHANNELS`), `t` to the nanosecond of the
@@ -255,19 +259,57 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
     use arrow_array::cast::AsArray;
     use arrow_array::types::{DurationNanosecondType, Float64Type, Int64Type};
     use arrow_array::Array;
-    use rerun::dataframe::external::re_chunk_store::ColumnDescriptor;
-    use rerun::dataframe::{
-        ChunkStoreConfig, EntityPath, QueryEngine, QueryExpression, StoreKind, ViewContentsSelector,
-    };
+    use rerun::dataframe::{ChunkStoreConfig, QueryEngine, StoreKind};
+    let at = |e: String| anyhow::anyhow!("{}: {e}", path.display());
     let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, path)
         .with_context(|| format!("reading {}", path.display()))?;
     let engine = engines
         .iter()
         .find(|(id, _)| id.kind() == StoreKind::Recording)
         .map(|(_, e)| e)
-        .with_context(|| format!("{}: no recording in the file", path.display()))?;
-    // Where each column after t and step comes from: (entity, index in its scalars).
-    let mut sources: Vec<(String, usize)> = vec![
+        .ok_or_else(|| at("no recording in the file".into()))?;
+    let (neurons, sources) = trace_sources(engine)?;
+    let mut table = Table {
+        columns: trace_columns(&neurons),
+        metadata: Vec::new(),
+    };
+    let handle = trace_query(engine, &sources);
+    let (t_col, step_col, cols) = trace_positions(&handle, &sources).map_err(at)?;
+    for batch in handle.into_batch_iter() {
+        let ts = batch.column(t_col).as_primitive::<DurationNanosecondType>();
+        let steps = batch.column(step_col).as_primitive::<Int64Type>();
+        for row in 0..batch.num_rows() {
+            let mut values = Vec::with_capacity(cols.len());
+            for (&c, (e, k)) in cols.iter().zip(&sources) {
+                let list = batch.column(c).as_list::<i32>();
+                if list.is_null(row) {
+                    return Err(at(format!("step {} has no {e}", steps.value(row))));
+                }
+                let v = list.value(row);
+                let v = v.as_primitive::<Float64Type>();
+                if *k >= v.len() {
+                    return Err(at(format!("{e} has {} values, not {}", v.len(), k + 1)));
+                }
+                values.push(v.value(*k));
+            }
+            let mut values = values.into_iter();
+            for (i, col) in table.columns.iter_mut().enumerate() {
+                match (&mut col.data, i) {
+                    (Data::F64(v), 0) => v.push(ts.value(row) as f64 * 1e-9),
+                    (Data::U64(v), _) => v.push(steps.value(row) as u64),
+                    (Data::F64(v), _) => v.push(values.next().expect("a value per column")),
+                    (Data::Text(_), _) => unreachable!("a trace has no text column"),
+                }
+            }
+        }
+    }
+    Ok(table)
+}
+
+/// Where each trace column after `t` and `step` comes from in a recording, (entity, index
+/// in its scalars), and the names of the neurons it traced.
+fn trace_sources(engine: &Engine) -> Result<(Vec<String>, Vec<Source>)> {
+    let mut sources: Vec<Source> = vec![
         ("drive/psi".into(), 0),
         ("drive/support_x".into(), 0),
         ("drive/speed".into(), 0),
@@ -298,14 +340,19 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
             sources.push((p.clone(), i));
         }
     }
-    let mut table = Table {
-        columns: trace_columns(&neurons),
-        metadata: Vec::new(),
-    };
-    let mut entities: Vec<String> = sources.iter().map(|s| s.0.clone()).collect();
+    Ok((neurons, sources))
+}
+
+/// The recording's scalars of every source entity, a row per traced step.
+fn trace_query(
+    engine: &Engine,
+    sources: &[Source],
+) -> rerun::dataframe::QueryHandle<rerun::dataframe::StorageEngine> {
+    use rerun::dataframe::{EntityPath, QueryExpression, ViewContentsSelector};
+    let mut entities: Vec<&String> = sources.iter().map(|s| &s.0).collect();
     entities.dedup();
     let contents = entities
-        .iter()
+        .into_iter()
         .map(|e| {
             let components = [rerun::ComponentIdentifier::from("Scalars:scalars")];
             (
@@ -314,12 +361,19 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
             )
         })
         .collect();
-    let handle = engine.query(QueryExpression {
+    engine.query(QueryExpression {
         view_contents: Some(ViewContentsSelector(contents)),
         filtered_index: Some("step".into()),
         ..Default::default()
-    });
-    // Which output column holds each index and each entity's scalars.
+    })
+}
+
+/// Which output column of the query holds `sim_time`, `step` and each source's scalars.
+fn trace_positions(
+    handle: &rerun::dataframe::QueryHandle<rerun::dataframe::StorageEngine>,
+    sources: &[Source],
+) -> Result<(usize, usize, Vec<usize>), String> {
+    use rerun::dataframe::external::re_chunk_store::ColumnDescriptor;
     let (mut t_col, mut step_col) = (None, None);
     let mut entity_col = std::collections::HashMap::new();
     for (i, d) in handle.selected_contents() {
@@ -327,72 +381,30 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
             ColumnDescriptor::Time(t) if t.timeline_name() == "sim_time" => t_col = Some(*i),
             ColumnDescriptor::Time(t) if t.timeline_name() == "step" => step_col = Some(*i),
             ColumnDescriptor::Component(c) => {
-                entity_col.insert(
-                    c.entity_path
-                        .to_string()
-                        .trim_start_matches('/')
-                        .to_string(),
-                    *i,
-                );
+                let e = c.entity_path.to_string();
+                entity_col.insert(e.trim_start_matches('/').to_string(), *i);
             }
             _ => {}
         }
     }
     let (Some(t_col), Some(step_col)) = (t_col, step_col) else {
-        bail!(
-            "{}: not a Felis recording (no sim_time and step timelines)",
-            path.display()
-        );
+        return Err("not a Felis recording (no sim_time and step timelines)".into());
     };
-    let mut cols = Vec::new();
-    for (e, k) in &sources {
-        let Some(&c) = entity_col.get(e) else {
-            bail!("{}: the recording has no trace {e}", path.display());
-        };
-        cols.push((c, *k, e));
-    }
-    for batch in handle.into_batch_iter() {
-        let ts = batch.column(t_col).as_primitive::<DurationNanosecondType>();
-        let steps = batch.column(step_col).as_primitive::<Int64Type>();
-        for row in 0..batch.num_rows() {
-            let mut values = Vec::with_capacity(cols.len());
-            for &(c, k, e) in &cols {
-                let list = batch.column(c).as_list::<i32>();
-                if list.is_null(row) {
-                    bail!("{}: step {} has no {e}", path.display(), steps.value(row));
-                }
-                let v = list.value(row);
-                let v = v.as_primitive::<Float64Type>();
-                if k >= v.len() {
-                    bail!(
-                        "{}: {e} has {} values, not {}",
-                        path.display(),
-                        v.len(),
-                        k + 1
-                    );
-                }
-                values.push(v.value(k));
-            }
-            let mut values = values.into_iter();
-            for (i, col) in table.columns.iter_mut().enumerate() {
-                match (&mut col.data, i) {
-                    (Data::F64(v), 0) => v.push(ts.value(row) as f64 * 1e-9),
-                    (Data::U64(v), _) => v.push(steps.value(row) as u64),
-                    (Data::F64(v), _) => v.push(values.next().expect("a value per column")),
-                    (Data::Text(_), _) => unreachable!("a trace has no text column"),
-                }
-            }
-        }
-    }
-    Ok(table)
+    let cols = sources
+        .iter()
+        .map(|(e, _)| {
+            entity_col
+                .get(e)
+                .copied()
+                .ok_or_else(|| format!("the recording has no trace {e}"))
+        })
+        .collect::<Result<_, _>>()?;
+    Ok((t_col, step_col, cols))
 }
 
 /// The static series names of a plotted entity (`SeriesLines:names`), as logged by
 /// `rerun_log::styled`.
-fn series_names(
-    engine: &rerun::dataframe::QueryEngine<rerun::dataframe::StorageEngine>,
-    entity: &str,
-) -> Result<Vec<String>> {
+fn series_names(engine: &Engine, entity: &str) -> Result<Vec<String>> {
     use arrow_array::cast::AsArray;
     use arrow_array::Array;
     use rerun::dataframe::{EntityPath, QueryExpression, ViewContentsSelector};

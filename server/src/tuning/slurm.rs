@@ -184,33 +184,38 @@ impl Slurm {
             pending = failures.iter().map(|f| f.task).collect();
         }
         if !failures.is_empty() {
-            let lines: Vec<String> = failures
-                .iter()
-                .map(|f| {
-                    let log = log_path(dir, f.task, self.args.slurm_retries);
-                    let tail = std::fs::read_to_string(&log).unwrap_or_default();
-                    let tail: Vec<&str> = tail.lines().rev().take(3).collect();
-                    format!(
-                        "  task {} (felis {}): {}{}",
-                        f.task,
-                        tasks[f.task].join(" "),
-                        f.why,
-                        tail.iter()
-                            .rev()
-                            .map(|l| format!("\n    | {l}"))
-                            .collect::<String>()
-                    )
-                })
-                .collect();
             bail!(
                 "slurm: {name}: {} of {} tasks failed after {} attempts:\n{}",
                 failures.len(),
                 tasks.len(),
                 self.args.slurm_retries + 1,
-                lines.join("\n")
+                self.failure_lines(dir, tasks, &failures)
             );
         }
         Ok(results.into_iter().flatten().collect())
+    }
+
+    /// Each failed task: its command line, why, and the end of its last attempt's log.
+    fn failure_lines(&self, dir: &Path, tasks: &[Vec<String>], failures: &[Failure]) -> String {
+        let lines: Vec<String> = failures
+            .iter()
+            .map(|f| {
+                let log = log_path(dir, f.task, self.args.slurm_retries);
+                let tail = std::fs::read_to_string(&log).unwrap_or_default();
+                let tail: Vec<&str> = tail.lines().rev().take(3).collect();
+                format!(
+                    "  task {} (felis {}): {}{}",
+                    f.task,
+                    tasks[f.task].join(" "),
+                    f.why,
+                    tail.iter()
+                        .rev()
+                        .map(|l| format!("\n    | {l}"))
+                        .collect::<String>()
+                )
+            })
+            .collect();
+        lines.join("\n")
     }
 
     /// The job script: task i runs the i-th command line. Each task uses the CPUs Slurm
