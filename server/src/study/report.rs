@@ -231,6 +231,23 @@ fn reference(label: &str, f: fn(f64) -> f64, lo: f64, hi: f64, color: usize) -> 
     out
 }
 
+/// The cycle durations the panels against T show (s): the cat data's range and below.
+const CAT_AXIS_S: (f64, f64) = (0.4, 1.2);
+
+/// One of Halbertsma's fits on a panel: its label, the fit of T, its colour.
+type CatFit<'a> = (&'a str, fn(f64) -> f64, usize);
+
+/// A panel against the cycle duration T with Halbertsma's fits drawn over
+/// [`CAT_AXIS_S`], its x range.
+fn with_cat_fits(mut p: Panel, fits: &[CatFit]) -> Panel {
+    let (lo, hi) = CAT_AXIS_S;
+    for &(label, f, color) in fits {
+        p.series.extend(reference(label, f, lo, hi, color));
+    }
+    p.x_range = Some((lo, hi));
+    p
+}
+
 pub fn fig11(sweep: &[Run]) -> Chart {
     let mut p = Panel::new(
         "Psi vs speed",
@@ -301,39 +318,29 @@ pub fn fig12(sweep: &[Run]) -> Chart {
             Style::LineMarkers,
             1,
         ));
-    let (lo, hi) = (0.4, 1.2);
-    let mut b = Panel::new(
-        "(b) against cycle duration T, with cat data",
-        "cycle duration T (s)",
-        "duration (s)",
-    )
-    .with(Series::new(
-        "Felis stance",
-        by(period, |f| f.stance_s),
-        Style::Markers,
-        0,
-    ))
-    .with(Series::new(
-        "Felis swing",
-        by(period, |f| f.swing_s),
-        Style::Markers,
-        1,
-    ));
-    b.series.extend(reference(
-        "cat stance (Halbertsma 1983)",
-        cat::stance,
-        lo,
-        hi,
-        0,
-    ));
-    b.series.extend(reference(
-        "cat swing (Halbertsma 1983)",
-        cat::swing,
-        lo,
-        hi,
-        1,
-    ));
-    b.x_range = Some((lo, hi));
+    let b = with_cat_fits(
+        Panel::new(
+            "(b) against cycle duration T, with cat data",
+            "cycle duration T (s)",
+            "duration (s)",
+        )
+        .with(Series::new(
+            "Felis stance",
+            by(period, |f| f.stance_s),
+            Style::Markers,
+            0,
+        ))
+        .with(Series::new(
+            "Felis swing",
+            by(period, |f| f.swing_s),
+            Style::Markers,
+            1,
+        )),
+        &[
+            ("cat stance (Halbertsma 1983)", cat::stance, 0),
+            ("cat swing (Halbertsma 1983)", cat::swing, 1),
+        ],
+    );
     Chart {
         title:
             "Fig. 12: stance and swing durations (dashed: cat fit extrapolated below T = 0.57 s)"
@@ -370,16 +377,15 @@ pub fn fig13(sweep: &[Run]) -> Chart {
         Style::LineMarkers,
         2,
     ));
-    let (lo, hi) = (0.4, 1.2);
-    let mut c = Panel::new(
-        "(c) duty ratio against T, with cat data",
-        "cycle duration T (s)",
-        "duty ratio",
-    )
-    .with(Series::new("Felis", pts(period, duty), Style::Markers, 2));
-    c.series
-        .extend(reference("cat (Halbertsma 1983)", cat::duty, lo, hi, 7));
-    c.x_range = Some((lo, hi));
+    let c = with_cat_fits(
+        Panel::new(
+            "(c) duty ratio against T, with cat data",
+            "cycle duration T (s)",
+            "duty ratio",
+        )
+        .with(Series::new("Felis", pts(period, duty), Style::Markers, 2)),
+        &[("cat (Halbertsma 1983)", cat::duty, 7)],
+    );
     Chart {
         title: "Fig. 13: step period and duty ratio".into(),
         rows: 1,
@@ -870,7 +876,7 @@ fn search_objectives_text() -> String {
         .map(|(set, search, parts)| format!("`{set}` ({search}): {}", parts.join(", ")))
         .collect();
     format!(
-        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), and the toe's swing height for `physio-p3` (`swing_height`); no search of the `physio` sets weighs the study's trends or cat data.\n",
+        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), and the toe's swing height for `physio-p3` (`swing_height`); no search of the `physio` sets weighs the study's trends or cat data. The searches that made no shipped set weigh the objective of tune/space-physio2.json too, `swing_height` included: the relaxation study's (tune/relax/*.json, docs/relaxation.md) and the fourth physiological search (tune/space-physio4.json, which also weighs `clearance` and `psi_steps` more); a set from any of them has its toe's swing height fitted.\n",
         sets.join("; ")
     )
 }
