@@ -461,14 +461,7 @@ fn felis_json(args: &[&str]) -> Value {
 #[test]
 fn tune_resumes_to_the_same_set_and_the_set_runs() {
     let dir = temp_dir("tune");
-    let space = dir.join("space.json");
-    std::fs::write(
-        &space,
-        r#"{"base": "spec", "objective": {"psi": [0.1, 0.3], "duration_s": 1.5, "window_start_s": 0.5},
-            "free": [{"path": "body.muscles.VL.fmax", "lo": 140, "hi": 370, "scale": "log"},
-                     {"path": "body.joints.limits_deg.knee.extend", "lo": 45, "hi": 75}]}"#,
-    )
-    .unwrap();
+    let space = tiny_space(&dir);
     let space = space.to_str().unwrap();
     let out = |tag: &str| dir.join(tag).join("t.json");
     let tune = |tag: &str, budget: &str, extra: &[&str]| {
@@ -759,6 +752,15 @@ fn a_live_session_replays_from_its_command_log() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A Parquet table's schema and every row, as one batch.
+fn read_parquet(p: &std::path::Path) -> (arrow_schema::SchemaRef, arrow_array::RecordBatch) {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(p).unwrap()).unwrap();
+    let schema = b.schema().clone();
+    let mut batches = b.with_batch_size(1 << 20).build().unwrap();
+    (schema, batches.next().unwrap().unwrap())
+}
+
 /// A table's column by name, as its Arrow array type.
 fn column<A: Clone + 'static>(b: &arrow_array::RecordBatch, name: &str) -> A {
     b.column_by_name(name)
@@ -774,7 +776,6 @@ fn column<A: Clone + 'static>(b: &arrow_array::RecordBatch, name: &str) -> A {
 #[test]
 fn a_recording_exports_to_the_trace_table_of_the_same_run() {
     use arrow_array::{Float64Array, UInt64Array};
-    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     let dir = temp_dir("export");
     let (rrd, exported, traced) = (
         dir.join("walk.rrd"),
@@ -806,13 +807,7 @@ fn a_recording_exports_to_the_trace_table_of_the_same_run() {
     tr.extend(["--trace", traced.to_str().unwrap()]);
     let r = felis(&tr);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let read = |p: &std::path::Path| {
-        let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(p).unwrap()).unwrap();
-        let schema = b.schema().clone();
-        let mut batches = b.with_batch_size(1 << 20).build().unwrap();
-        (schema, batches.next().unwrap().unwrap())
-    };
-    let ((se, e), (st, t)) = (read(&exported), read(&traced));
+    let ((se, e), (st, t)) = (read_parquet(&exported), read_parquet(&traced));
     // The same columns with the same units, every neuron included.
     let names = |s: &arrow_schema::Schema| -> Vec<(String, String)> {
         s.fields()
@@ -866,7 +861,6 @@ fn a_recording_exports_to_the_trace_table_of_the_same_run() {
 #[test]
 fn traces_and_steps_as_tables_agree_with_the_run() {
     use arrow_array::{Float64Array, StringArray, UInt64Array};
-    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     let dir = temp_dir("tables");
     let (trace, steps, steps_csv) = (
         dir.join("walk.parquet"),
@@ -887,14 +881,7 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
     ]);
     // A 30 s trace at 1 kHz: one row per simulated millisecond, every channel named,
     // each with its unit in the field's metadata.
-    let read = |p: &std::path::Path| {
-        let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(p).unwrap()).unwrap();
-        let schema = b.schema().clone();
-        // One batch of every row.
-        let mut batches = b.with_batch_size(1 << 20).build().unwrap();
-        (schema, batches.next().unwrap().unwrap())
-    };
-    let (schema, t) = read(&trace);
+    let (schema, t) = read_parquet(&trace);
     assert!(
         (29_999..=30_001).contains(&t.num_rows()),
         "{} rows",
@@ -935,7 +922,7 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
         "trace {speed} vs run {want}"
     );
     // The steps table: the run's per-leg means over the steps in its window.
-    let (_, s) = read(&steps);
+    let (_, s) = read_parquet(&steps);
     let leg: StringArray = column(&s, "leg");
     let (start, stance, period): (Float64Array, Float64Array, Float64Array) = (
         column(&s, "t_start"),

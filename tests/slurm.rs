@@ -66,19 +66,6 @@ fn path(p: &Path) -> String {
     p.to_str().unwrap().to_string()
 }
 
-/// The tiny search space of the e2e tune test: two free values, two 1.5 s runs.
-fn tiny_space(dir: &Path) -> PathBuf {
-    let space = dir.join("space.json");
-    std::fs::write(
-        &space,
-        r#"{"base": "spec", "objective": {"psi": [0.1, 0.3], "duration_s": 1.5, "window_start_s": 0.5},
-            "free": [{"path": "body.muscles.VL.fmax", "lo": 140, "hi": 370, "scale": "log"},
-                     {"path": "body.joints.limits_deg.knee.extend", "lo": 45, "hi": 75}]}"#,
-    )
-    .unwrap();
-    space
-}
-
 fn tune_args(space: &Path, out: &Path, budget: &str, extra: &[&str]) -> Vec<String> {
     let mut a = args(&["tune", "--space", &path(space), "--budget", budget]);
     a.extend(args(&["--seed", "3", "--out", &path(out), "--quiet"]));

@@ -163,3 +163,17 @@ pub fn verify(path: &std::path::Path) {
         path.display()
     );
 }
+
+/// A tiny search space in `dir` (two free values, two 1.5 s runs): `felis tune` through
+/// the real binary in a few seconds a generation.
+pub fn tiny_space(dir: &std::path::Path) -> std::path::PathBuf {
+    let space = dir.join("space.json");
+    std::fs::write(
+        &space,
+        r#"{"base": "spec", "objective": {"psi": [0.1, 0.3], "duration_s": 1.5, "window_start_s": 0.5},
+            "free": [{"path": "body.muscles.VL.fmax", "lo": 140, "hi": 370, "scale": "log"},
+                     {"path": "body.joints.limits_deg.knee.extend", "lo": 45, "hi": 75}]}"#,
+    )
+    .unwrap();
+    space
+}
