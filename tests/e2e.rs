@@ -553,7 +553,10 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
 /// faster at higher Psi. Guards the set against changes of the model under it.
 #[test]
 fn the_shipped_walking_search_result_walks() {
-    let set = concat!(env!("CARGO_MANIFEST_DIR"), "/../params/spec-tuned-w1.json");
+    let set = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/searches/spec-tuned-w1.json"
+    );
     let run = |psi: &str| {
         felis_json(&[
             "run",

@@ -1,9 +1,11 @@
 //! `felis bench --live` and `--load`: the live loop's pacing, latency and logging cost,
 //! and the server under concurrent clients. Figures for the README, measured in release.
 
+use crate::output::rerun_log;
 use crate::serve::live::AUTO_START_S;
-use crate::{output::rerun_log, serve::api, serve::live};
+use crate::serve::{live, server};
 use anyhow::{bail, Result};
+use clap::Args;
 use felis_sim::experiment::{self, Protocol, Report};
 use felis_sim::ParamSet;
 use rayon::prelude::*;
@@ -13,68 +15,123 @@ use std::net::SocketAddr;
 use std::os::unix::process::CommandExt;
 use std::time::{Duration, Instant};
 
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Benchmark the live loop instead: pacing at rate 1 with Rerun streaming and
+    /// recording on (for --duration wall seconds), rate-max throughput with and without
+    /// logging, and command latency.
+    #[arg(long)]
+    pub live: bool,
+    /// Benchmark the server under load instead, for --duration wall seconds at rate 1: 50
+    /// clients polling /api/state and 4 changing Psi and pushing, each at 10 Hz; 10 stream
+    /// clients (2 reading slowly, 1 never); a recording and the Rerun stream (the Rerun CLI
+    /// connected if on the PATH): pacing, latency, memory.
+    #[arg(long, conflicts_with = "live")]
+    pub load: bool,
+    /// The convergence study instead: the gait figures at dt 0.25 / 0.5 / 1 ms by 1 / 2 /
+    /// 4 solver substeps against a reference run (dt 0.125 ms, 8 substeps), at Psi 0.05,
+    /// 0.25 and 0.45 (--duration s each, in parallel); prints JSON, or the Markdown table
+    /// with --table.
+    #[arg(long, conflicts_with_all = ["live", "load"])]
+    pub convergence: bool,
+    /// With --convergence: the tolerance on every figure (fraction).
+    #[arg(long, default_value_t = 0.01, requires = "convergence")]
+    pub tolerance: f64,
+    /// With --convergence: the reference setting, DT_MS:SUBSTEPS.
+    #[arg(long, default_value = "0.125:8", requires = "convergence")]
+    pub reference: Setting,
+    /// With --convergence: print the Markdown table instead of JSON.
+    #[arg(long, requires = "convergence")]
+    pub table: bool,
+    #[arg(long, default_value_t = 0.25)]
+    pub psi: f64,
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
+    pub params: String,
+}
+
+/// `felis bench`: the headless real-time factor, or the live loop, the server under
+/// load, or the convergence study.
+pub fn main(a: BenchArgs) -> Result<()> {
+    let params = crate::catalog::load_params(&a.params)?;
+    if a.live {
+        return live(&params, a.psi, a.duration);
+    }
+    if a.load {
+        return load(&params, a.psi, a.duration);
+    }
+    if a.convergence {
+        let v = convergence(
+            &params,
+            a.reference,
+            &[0.05, 0.25, 0.45],
+            a.duration,
+            a.tolerance,
+        )?;
+        if a.table {
+            print!("{}", convergence_table(&v));
+        } else {
+            println!("{}", serde_json::to_string_pretty(&v)?);
+        }
+        return Ok(());
+    }
+    println!("{}", headless(&params, a.psi, a.duration, a.repeats)?);
+    Ok(())
+}
+
 fn free_port() -> Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port())
 }
 
-/// The loop at a rate, optionally with a live Rerun stream and a recording in `dir`.
-fn start_loop(
+/// The loop's options at a rate, recording to `dir/TAG.rrd` if asked; no Rerun stream.
+fn loop_options(
     params: &ParamSet,
     psi: f64,
     rate: live::Rate,
-    logging: Option<(&str, &std::path::Path)>,
-) -> Result<(live::Live, std::thread::JoinHandle<()>)> {
-    let rerun = match logging {
-        Some(_) => rerun_log::live(&rerun_log::LiveArgs {
-            port: free_port()?,
-            memory_mb: rerun_log::DEFAULT_RERUN_MEMORY_MB,
-            viewer_port: 0,
-        })?
-        .map(|l| l.rec),
-        None => None,
-    };
-    live::spawn(live::Options {
+    record: Option<(&str, &std::path::Path)>,
+) -> live::Options {
+    live::Options {
         params: params.clone(),
         psi,
         rate,
         auto_start_s: Some(AUTO_START_S),
-        rerun,
-        record: logging.map(|(tag, dir)| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
+        rerun: None,
+        record: record.map(|(tag, dir)| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
         tracing: rerun_log::Tracing::default(),
         min_free_bytes: live::DEFAULT_MIN_FREE_BYTES,
+    }
+}
+
+/// A live Rerun stream on a free port (nobody needs to connect to it).
+fn rerun_stream() -> Result<Option<rerun_log::Live>> {
+    rerun_log::live(&rerun_log::LiveArgs {
+        port: free_port()?,
+        memory_mb: rerun_log::DEFAULT_RERUN_MEMORY_MB,
+        viewer_port: 0,
     })
 }
 
-/// The HTTP API for a loop on an ephemeral loopback port, on its own runtime (two
-/// workers, as `felis serve`).
-fn serve_in_process(
-    l: &live::Live,
+/// `felis serve`'s server on an ephemeral loopback port, stopped by `Server::stop`.
+fn serve_on_loopback(
+    options: live::Options,
     dir: &std::path::Path,
-) -> Result<(SocketAddr, tokio::runtime::Runtime)> {
-    let app = api::router(api::AppState {
-        live: l.clone(),
-        recordings_dir: dir.to_path_buf(),
-        token: None,
-        // Nobody opens the bench's dashboard.
-        rerun_url: None,
-        rerun_into_viewer: false,
-        viewer_url: None,
-    });
-    let listener = std::net::TcpListener::bind("127.0.0.1:0")?;
-    let addr = listener.local_addr()?;
-    listener.set_nonblocking(true)?;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    rt.spawn(async move {
-        if let Ok(l) = tokio::net::TcpListener::from_std(listener) {
-            let _ = axum::serve(l, app).await;
-        }
-    });
-    Ok((addr, rt))
+    rerun: Option<rerun_log::Live>,
+) -> Result<server::Server> {
+    server::start(
+        server::Start {
+            live: options,
+            bind: "127.0.0.1:0".into(),
+            recordings_dir: dir.to_path_buf(),
+            token: None,
+            rerun,
+        },
+        std::future::pending(),
+    )
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -96,9 +153,6 @@ fn rss_kb() -> u64 {
 /// The live loop's figures: see `felis bench --live`.
 pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("felis-bench-{}", std::process::id()));
-    let start = |rate: live::Rate, logging: bool, tag: &str| {
-        start_loop(params, psi, rate, logging.then_some((tag, dir.as_path())))
-    };
     let sim_t = |l: &live::Live| l.snapshot.borrow().state.t;
     let stop = |l: live::Live, h: std::thread::JoinHandle<()>| {
         l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -107,10 +161,11 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     };
     // 1. Pacing at rate 1, streaming and recording, with the HTTP API on loopback.
     eprintln!("live bench: {pace_s} s at rate 1 with Rerun streaming and recording...");
-    let (l, h) = start(live::Rate::Factor(1.0), true, "paced")?;
-    let (addr, server_rt) = serve_in_process(&l, &dir)?;
+    let paced = loop_options(params, psi, live::Rate::Factor(1.0), Some(("paced", &dir)));
+    let server = serve_on_loopback(paced, &dir, rerun_stream()?)?;
+    let (l, addr) = (&server.live, server.addr);
     std::thread::sleep(std::time::Duration::from_millis(500));
-    let (w0, t0) = (Instant::now(), sim_t(&l));
+    let (w0, t0) = (Instant::now(), sim_t(l));
     // Command latency meanwhile: an HTTP PUT /api/psi until its response (which comes
     // once the command has applied at a step boundary), one every 50 ms.
     let put = raw(addr, "PUT", "/api/psi", &format!(r#"{{"psi": {psi}}}"#));
@@ -119,12 +174,23 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
         lat.push(request(addr, &put)?);
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(&l) - t0);
-    server_rt.shutdown_timeout(std::time::Duration::from_secs(1));
-    stop(l, h);
+    let (wall, sim) = (w0.elapsed().as_secs_f64(), sim_t(l) - t0);
+    server.stop();
     // 2. Throughput at rate max, without and with logging.
     let rtf = |logging: bool| -> Result<f64> {
-        let (l, h) = start(live::Rate::Max, logging, "max")?;
+        let (l, h) = live::spawn(live::Options {
+            rerun: if logging {
+                rerun_stream()?.map(|l| l.rec)
+            } else {
+                None
+            },
+            ..loop_options(
+                params,
+                psi,
+                live::Rate::Max,
+                logging.then_some(("max", &dir)),
+            )
+        })?;
         std::thread::sleep(std::time::Duration::from_millis(300));
         let (w0, t0) = (Instant::now(), sim_t(&l));
         std::thread::sleep(std::time::Duration::from_secs(10));
@@ -212,92 +278,23 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
     const SLOW: usize = 2;
     let dir = std::env::temp_dir().join(format!("felis-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let rerun_port = free_port()?;
-    let rerun = rerun_log::live(&rerun_log::LiveArgs {
-        port: rerun_port,
-        memory_mb: rerun_log::DEFAULT_RERUN_MEMORY_MB,
-        viewer_port: 0,
-    })?;
-    let (l, h) = live::spawn(live::Options {
-        params: params.clone(),
-        psi,
-        rate: live::Rate::Factor(1.0),
-        auto_start_s: Some(AUTO_START_S),
-        rerun: rerun.map(|l| l.rec),
+    let rerun = rerun_stream()?;
+    let rerun_url = rerun.as_ref().map(|l| l.url.clone());
+    let options = live::Options {
         record: Some(("load".into(), dir.join("load.rrd"))),
-        tracing: rerun_log::Tracing::default(),
         min_free_bytes: 0,
-    })?;
-    let (addr, rt) = serve_in_process(&l, &dir)?;
+        ..loop_options(params, psi, live::Rate::Factor(1.0), None)
+    };
+    let server = serve_on_loopback(options, &dir, rerun)?;
+    let (l, addr) = (&server.live, server.addr);
     // A viewer-side client of the Rerun stream, as a user's viewer would be.
-    let viewer = std::process::Command::new("rerun")
-        .args([
-            "--connect",
-            &format!("rerun+http://127.0.0.1:{rerun_port}/proxy"),
-        ])
-        .args(["--save", "/dev/null", "--port", &free_port()?.to_string()])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .process_group(0)
-        .spawn()
-        .ok();
+    let viewer = rerun_viewer(rerun_url.as_deref().unwrap_or_default())?;
     std::thread::sleep(Duration::from_millis(1500));
     let rss0 = rss_kb();
     let deadline = Instant::now() + Duration::from_secs_f64(secs);
-    let get = raw(addr, "GET", "/api/state", "");
-    let pollers: Vec<_> = (0..POLLERS)
-        .map(|_| {
-            let get = get.clone();
-            client_at_10_hz(addr, deadline, move |_| get.clone())
-        })
-        .collect();
-    // Small enough to keep it walking: Psi within 0.02 of its value, 0.02 N s pushes.
-    let writers: Vec<_> = (0..WRITERS)
-        .map(|w| {
-            client_at_10_hz(addr, deadline, move |i| match (i + w) % 2 {
-                0 => raw(
-                    addr,
-                    "PUT",
-                    "/api/psi",
-                    &format!(
-                        r#"{{"psi": {}, "ramp_s": 0.2}}"#,
-                        psi + if i % 4 == 0 { 0.02 } else { -0.02 }
-                    ),
-                ),
-                _ => raw(
-                    addr,
-                    "POST",
-                    "/api/perturb",
-                    r#"{"body": "pelvis", "impulse": [0.02, 0.0]}"#,
-                ),
-            })
-        })
-        .collect();
-    let streams: Vec<_> = (0..STREAMS)
-        .map(|i| {
-            std::thread::spawn(move || -> Result<usize> {
-                let mut conn = std::net::TcpStream::connect(addr)?;
-                conn.write_all(
-                    format!("GET /api/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes(),
-                )?;
-                if i == 0 {
-                    // Never reads: holds its connection open to the end.
-                    std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
-                    return Ok(0);
-                }
-                conn.set_read_timeout(Some(Duration::from_secs(2)))?;
-                let mut buf = vec![0u8; if i <= SLOW { 1024 } else { 64 * 1024 }];
-                let mut bytes = 0;
-                while Instant::now() < deadline {
-                    bytes += conn.read(&mut buf)?;
-                    if i <= SLOW {
-                        std::thread::sleep(Duration::from_secs(1));
-                    }
-                }
-                Ok(bytes)
-            })
-        })
-        .collect();
+    let pollers = pollers(addr, deadline, POLLERS);
+    let writers = writers(addr, deadline, WRITERS, psi);
+    let streams = stream_readers(addr, deadline, STREAMS, SLOW);
     let (w0, t0) = (Instant::now(), l.snapshot.borrow().state.t);
     let mut rss_max = rss0;
     while Instant::now() < deadline {
@@ -320,10 +317,7 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
         .map(|s| s.join().expect("stream client").unwrap_or(0))
         .collect();
     let recording_bytes = std::fs::metadata(dir.join("load.rrd")).map_or(0, |m| m.len());
-    rt.shutdown_timeout(Duration::from_secs(1));
-    l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    drop(l);
-    let _ = h.join();
+    server.stop();
     let viewer_connected = viewer.is_some();
     if let Some(v) = viewer {
         // Its whole group: the pip `rerun` is a wrapper around the viewer binary.
@@ -348,6 +342,94 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
         })
     );
     Ok(())
+}
+
+type Client<T> = std::thread::JoinHandle<Result<T>>;
+
+/// `n` clients polling `GET /api/state` at 10 Hz until `deadline`; each returns its
+/// latencies.
+fn pollers(addr: SocketAddr, deadline: Instant, n: usize) -> Vec<Client<Vec<f64>>> {
+    let get = raw(addr, "GET", "/api/state", "");
+    (0..n)
+        .map(|_| {
+            let get = get.clone();
+            client_at_10_hz(addr, deadline, move |_| get.clone())
+        })
+        .collect()
+}
+
+/// `n` clients alternating a Psi change and a pelvis push at 10 Hz until `deadline`.
+fn writers(addr: SocketAddr, deadline: Instant, n: usize, psi: f64) -> Vec<Client<Vec<f64>>> {
+    // Small enough to keep it walking: Psi within 0.02 of its value, 0.02 N s pushes.
+    (0..n)
+        .map(|w| {
+            client_at_10_hz(addr, deadline, move |i| match (i + w) % 2 {
+                0 => raw(
+                    addr,
+                    "PUT",
+                    "/api/psi",
+                    &format!(
+                        r#"{{"psi": {}, "ramp_s": 0.2}}"#,
+                        psi + if i % 4 == 0 { 0.02 } else { -0.02 }
+                    ),
+                ),
+                _ => raw(
+                    addr,
+                    "POST",
+                    "/api/perturb",
+                    r#"{"body": "pelvis", "impulse": [0.02, 0.0]}"#,
+                ),
+            })
+        })
+        .collect()
+}
+
+/// `n` clients on `/api/stream` until `deadline`: the first never reads, the next `slow`
+/// read 1 kB a second, the rest as fast as they can; each returns the bytes it read.
+fn stream_readers(
+    addr: SocketAddr,
+    deadline: Instant,
+    n: usize,
+    slow: usize,
+) -> Vec<Client<usize>> {
+    (0..n)
+        .map(|i| {
+            std::thread::spawn(move || -> Result<usize> {
+                let mut conn = std::net::TcpStream::connect(addr)?;
+                conn.write_all(
+                    format!("GET /api/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").as_bytes(),
+                )?;
+                if i == 0 {
+                    // Never reads: holds its connection open to the end.
+                    std::thread::sleep(deadline.saturating_duration_since(Instant::now()));
+                    return Ok(0);
+                }
+                conn.set_read_timeout(Some(Duration::from_secs(2)))?;
+                let mut buf = vec![0u8; if i <= slow { 1024 } else { 64 * 1024 }];
+                let mut bytes = 0;
+                while Instant::now() < deadline {
+                    bytes += conn.read(&mut buf)?;
+                    if i <= slow {
+                        std::thread::sleep(Duration::from_secs(1));
+                    }
+                }
+                Ok(bytes)
+            })
+        })
+        .collect()
+}
+
+/// The Rerun CLI connected to `url` as a viewer (saving to /dev/null), in its own process
+/// group; None if it is not on the PATH.
+fn rerun_viewer(url: &str) -> Result<Option<std::process::Child>> {
+    Ok(std::process::Command::new("rerun")
+        .args(["--connect", url])
+        .args(["--save", "/dev/null", "--port", &free_port()?.to_string()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .process_group(0)
+        .spawn()
+        .ok())
 }
 
 /// One integration setting of the convergence study.

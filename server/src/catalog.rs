@@ -3,6 +3,7 @@
 //! is read from disk; anything else is looked up among the embedded ones.
 
 use anyhow::{Context, Result};
+use clap::Args;
 use felis_sim::experiment;
 use felis_sim::ParamSet;
 
@@ -30,5 +31,97 @@ pub fn experiment_params(source: &experiment::ParamsSource) -> Result<ParamSet> 
     match source {
         experiment::ParamsSource::Named(name) => load_params(name),
         experiment::ParamsSource::Inline(set) => Ok((**set).clone()),
+    }
+}
+
+/// A protocol by embedded name or file path. Errors name the file and the field.
+pub fn load_experiment(name: &str) -> Result<experiment::Experiment> {
+    let (origin, text) = if let Some(text) = file_text(name)? {
+        (name.to_string(), text)
+    } else {
+        let text = experiment::embedded(name).ok_or_else(|| {
+            let names: Vec<_> = experiment::EMBEDDED.iter().map(|(n, _)| *n).collect();
+            anyhow::anyhow!(
+                "no experiment named `{name}` (embedded: {names:?}; or give a .json file)"
+            )
+        })?;
+        (format!("sim/experiments/{name}.json"), text.to_string())
+    };
+    experiment::Experiment::from_json(&text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))
+}
+
+/// Parameter overrides from the command line.
+#[derive(Args, Clone, Default)]
+pub struct SetArgs {
+    /// Override one value of the parameter set, PATH=VALUE (the dotted paths `felis params`
+    /// shows, without `.value`; repeatable). The value keeps its source; its `ref` says it
+    /// was set here. The set is checked as a file would be.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl SetArgs {
+    /// `params` with the overrides.
+    pub fn apply(&self, params: ParamSet) -> Result<ParamSet> {
+        if self.set.is_empty() {
+            return Ok(params);
+        }
+        let leaves: std::collections::BTreeMap<String, felis_sim::params::P> =
+            params.leaves().into_iter().collect();
+        let mut values = Vec::new();
+        for s in &self.set {
+            let (path, value) = s
+                .split_once('=')
+                .ok_or_else(|| anyhow::anyhow!("--set {s}: expected PATH=VALUE"))?;
+            let path = path.trim().trim_end_matches(".value");
+            let old = leaves.get(path).ok_or_else(|| {
+                anyhow::anyhow!("--set {path}: no such parameter (`felis params` lists them)")
+            })?;
+            let value: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| anyhow::anyhow!("--set {path}: `{value}` is not a number"))?;
+            let mut p = old.clone();
+            p.reference = Some(format!("--set on the command line (was {})", old.value));
+            p.value = value;
+            values.push((path.to_string(), p));
+        }
+        // Named for what it is: not the set it was made from.
+        let name = format!("{}+set", params.name);
+        let mut set = params.with_values(&values).map_err(|e| {
+            anyhow::anyhow!("--set {}: {}", e.path.trim_end_matches(".value"), e.message)
+        })?;
+        set.name = name;
+        Ok(set)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_protocol_file_names_the_file_and_the_field() {
+        let dir = std::env::temp_dir().join(format!("felis-proto-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bad.json");
+        std::fs::write(
+            &path,
+            r#"{"name": "bad", "version": 1, "description": "d", "duration_s": 10, "psi_schedule": [[0, 0.2], [1, 7]]}"#,
+        )
+        .unwrap();
+        let e = load_experiment(path.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad.json") && e.contains("psi_schedule[1]"),
+            "{e}"
+        );
+        let e = load_experiment("nonesuch").unwrap_err().to_string();
+        assert!(e.contains("nonesuch") && e.contains("fig9"), "{e}");
+        for (name, _) in experiment::EMBEDDED {
+            assert_eq!(load_experiment(name).unwrap().name, name);
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -5,13 +5,9 @@
 //! Frames: x forward, y up, ground at y = 0. Every link's origin sits at its proximal joint
 //! and its local x axis points along the link, so a link's rotation is its absolute angle.
 
+use crate::anatomy::BodyPart;
 use crate::params::BodyParams;
 use rapier2d_f64::prelude::*;
-
-/// Left, right.
-pub const LEGS: [&str; 2] = ["left", "right"];
-/// Link names of a leg, proximal first.
-pub const LINKS: [&str; 3] = ["thigh", "shank", "foot"];
 
 /// Map from relative link rotation (child minus parent, CCW) to extension, per joint:
 /// hip theta1 = -rel, knee theta2 = pi + rel, ankle theta3 = pi - rel.
@@ -65,37 +61,6 @@ struct Passive {
     limits: [(f64, f64); 3],
 }
 
-/// A body a push can act on, resolved once from its name (`support`, `spine`, `pelvis`,
-/// `<leg>/<link>`, as `sim::BODY_NAMES` lists them).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BodyPart {
-    Support,
-    Spine,
-    Pelvis,
-    /// A leg's link: indices into [`LEGS`] and [`LINKS`].
-    Link {
-        leg: usize,
-        link: usize,
-    },
-}
-
-impl BodyPart {
-    pub fn parse(name: &str) -> Option<Self> {
-        match name {
-            "support" => Some(BodyPart::Support),
-            "spine" => Some(BodyPart::Spine),
-            "pelvis" => Some(BodyPart::Pelvis),
-            _ => {
-                let (leg, link) = name.split_once('/')?;
-                Some(BodyPart::Link {
-                    leg: LEGS.iter().position(|n| *n == leg)?,
-                    link: LINKS.iter().position(|n| *n == link)?,
-                })
-            }
-        }
-    }
-}
-
 pub struct Body {
     world: PhysicsWorld,
     ground_collider: ColliderHandle,
@@ -126,6 +91,67 @@ fn rot(v: Vector, a: f64) -> Vector {
 
 impl Body {
     pub fn new(p: &BodyParams, dt: f64, solver_iterations: usize) -> Self {
+        let mut world = Self::world(p, dt, solver_iterations);
+        let t = &p.trunk;
+        let h = t.hinge_height.value;
+        // The order of insertion fixes rapier's handles and DoF numbering: ground, support
+        // and rail, trunk and hinge, then each leg's links and joints and its toe.
+        let (ground, ground_collider) = Self::ground(&mut world, p);
+        let (support, rail, trunk, m, com) = Self::support_and_trunk(&mut world, p, ground);
+        let l = t.spine_length.value;
+        let hip_local = Vector::new(-l, 0.0);
+        let hip = Vector::new(-l, h);
+        let segs = [&p.segments.thigh, &p.segments.shank, &p.segments.foot];
+        let lengths = segs.map(|s| s.length.value);
+        let neutral = p.neutral_deg.as_array().map(|d| d.value.to_radians());
+        // Absolute link angles at neutral with a level spine (angle 0).
+        let rel = [0, 1, 2].map(|j| (neutral[j] - EXT_OFFSET[j]) / EXT_SIGN[j]);
+        let mut angles = [0.0; 3];
+        let mut parent_angle = 0.0;
+        for j in 0..3 {
+            angles[j] = parent_angle + rel[j];
+            parent_angle = angles[j];
+        }
+        let legs = [0, 1].map(|_| Self::leg(&mut world, p, trunk, (hip_local, hip), &rel, &angles));
+
+        // rapier gives every angular multibody DoF a default damping of 0.1 N m s/rad, several
+        // times the cat joints' own: remove it; the simulation sets each joint's damping.
+        let (mb, _) = world
+            .multibody_joints
+            .get_mut(legs[0].joints[0])
+            .expect("leg joints exist");
+        mb.damping_mut().fill(0.0);
+        let passive = Self::passive_joints(p, &neutral);
+        let mut cat_masses = vec![(trunk, m, Vector::new(com, 0.0))];
+        for leg in &legs {
+            for j in 0..3 {
+                cat_masses.push((
+                    leg.links[j],
+                    segs[j].mass.value,
+                    Vector::new(lengths[j] / 2.0, 0.0),
+                ));
+            }
+        }
+        Self {
+            world,
+            ground_collider,
+            support,
+            rail,
+            trunk,
+            legs,
+            hip_local,
+            spine_centre_local: Vector::new(-l / 2.0, 0.0),
+            lengths,
+            neutral,
+            passive,
+            wheel_damping: t.wheel_damping.value,
+            touch_distance: p.touch_distance.value,
+            cat_masses,
+        }
+    }
+
+    /// The physics world and its integration settings.
+    fn world(p: &BodyParams, dt: f64, solver_iterations: usize) -> PhysicsWorld {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, -9.81);
         world.integration_parameters.dt = dt;
@@ -145,9 +171,11 @@ impl Body {
         );
         world.integration_parameters.contact_softness = contact;
         world.integration_parameters.static_contact_softness = contact;
+        world
+    }
 
-        let t = &p.trunk;
-        let h = t.hinge_height.value;
+    /// The ground: a fixed body and its box, which only the toes touch.
+    fn ground(world: &mut PhysicsWorld, p: &BodyParams) -> (RigidBodyHandle, ColliderHandle) {
         let ground = world.insert_body(RigidBodyBuilder::fixed());
         let ground_collider = world.insert_collider(
             ColliderBuilder::cuboid(1.0e4, 0.5)
@@ -160,7 +188,24 @@ impl Body {
                 )),
             Some(ground),
         );
+        (ground, ground_collider)
+    }
 
+    /// The support on its rail and the spine+pelvis on its hinge: the handles, and the
+    /// trunk's mass and centre of mass (trunk-local x).
+    fn support_and_trunk(
+        world: &mut PhysicsWorld,
+        p: &BodyParams,
+        ground: RigidBodyHandle,
+    ) -> (
+        RigidBodyHandle,
+        MultibodyJointHandle,
+        RigidBodyHandle,
+        f64,
+        f64,
+    ) {
+        let t = &p.trunk;
+        let h = t.hinge_height.value;
         // Support: a cart on the rail. Rotation is locked by the prismatic joint.
         let ms = t.support_mass.value;
         let support = world.insert_body(
@@ -199,80 +244,74 @@ impl Body {
             .multibody_joints
             .insert(support, trunk, RevoluteJointBuilder::new(), true)
             .expect("spine hinge");
-        let hip_local = Vector::new(-l, 0.0);
-        let hip = Vector::new(-l, h);
+        (support, rail, trunk, m, com)
+    }
 
+    /// One leg: thigh, shank and foot on revolute joints from the hip, at the neutral
+    /// posture (`rel`: joint angles, `angles`: absolute link angles), and the toe sphere.
+    fn leg(
+        world: &mut PhysicsWorld,
+        p: &BodyParams,
+        trunk: RigidBodyHandle,
+        (hip_local, hip): (Vector, Vector),
+        rel: &[f64; 3],
+        angles: &[f64; 3],
+    ) -> Leg {
         let segs = [&p.segments.thigh, &p.segments.shank, &p.segments.foot];
-        let lengths = segs.map(|s| s.length.value);
-        let neutral = p.neutral_deg.as_array().map(|d| d.value.to_radians());
-        // Absolute link angles at neutral with a level spine (angle 0).
-        let rel = [0, 1, 2].map(|j| (neutral[j] - EXT_OFFSET[j]) / EXT_SIGN[j]);
-        let mut angles = [0.0; 3];
-        let mut parent_angle = 0.0;
-        for j in 0..3 {
-            angles[j] = parent_angle + rel[j];
-            parent_angle = angles[j];
-        }
         let toe_r = p.toe_radius.value;
-        let legs = [0, 1].map(|_| {
-            let mut parent = trunk;
-            let mut anchor1 = hip_local;
-            let mut origin = hip;
-            let mut links = [trunk; 3];
-            let mut joints = [MultibodyJointHandle::invalid(); 3];
-            for j in 0..3 {
-                let s = segs[j];
-                let (len, side, mass) = (s.length.value, s.side.value, s.mass.value);
-                let inertia = mass * (len * len + side * side) / 12.0;
-                let body = world.insert_body(
-                    RigidBodyBuilder::dynamic()
-                        .translation(origin)
-                        .rotation(angles[j])
-                        .additional_mass_properties(MassProperties::new(
-                            Vector::new(len / 2.0, 0.0),
-                            mass,
-                            inertia,
-                        ))
-                        .can_sleep(false),
-                );
-                // The joint frame carries the neutral angle: joint coordinate 0 = neutral.
-                let mut joint: GenericJoint =
-                    RevoluteJointBuilder::new().contacts_enabled(false).into();
-                joint.set_local_frame1(Pose::new(anchor1, rel[j]));
-                joints[j] = world
-                    .multibody_joints
-                    .insert(parent, body, joint, true)
-                    .expect("leg joint");
-                links[j] = body;
-                parent = body;
-                anchor1 = Vector::new(len, 0.0);
-                origin += rot(Vector::new(len, 0.0), angles[j]);
-            }
-            // The touch sensor: a small sphere at the foot tip (digitigrade contact).
-            let toe = world.insert_collider(
-                ColliderBuilder::ball(toe_r)
-                    .translation(Vector::new(lengths[2], 0.0))
-                    .density(0.0)
-                    .friction(p.ground.friction.value)
-                    .collision_groups(InteractionGroups::new(
-                        TOE_GROUP,
-                        GROUND_GROUP,
-                        InteractionTestMode::And,
-                    )),
-                Some(links[2]),
+        let mut parent = trunk;
+        let mut anchor1 = hip_local;
+        let mut origin = hip;
+        let mut links = [trunk; 3];
+        let mut joints = [MultibodyJointHandle::invalid(); 3];
+        for j in 0..3 {
+            let s = segs[j];
+            let (len, side, mass) = (s.length.value, s.side.value, s.mass.value);
+            let inertia = mass * (len * len + side * side) / 12.0;
+            let body = world.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .translation(origin)
+                    .rotation(angles[j])
+                    .additional_mass_properties(MassProperties::new(
+                        Vector::new(len / 2.0, 0.0),
+                        mass,
+                        inertia,
+                    ))
+                    .can_sleep(false),
             );
-            Leg { links, joints, toe }
-        });
+            // The joint frame carries the neutral angle: joint coordinate 0 = neutral.
+            let mut joint: GenericJoint =
+                RevoluteJointBuilder::new().contacts_enabled(false).into();
+            joint.set_local_frame1(Pose::new(anchor1, rel[j]));
+            joints[j] = world
+                .multibody_joints
+                .insert(parent, body, joint, true)
+                .expect("leg joint");
+            links[j] = body;
+            parent = body;
+            anchor1 = Vector::new(len, 0.0);
+            origin += rot(Vector::new(len, 0.0), angles[j]);
+        }
+        // The touch sensor: a small sphere at the foot tip (digitigrade contact).
+        let toe = world.insert_collider(
+            ColliderBuilder::ball(toe_r)
+                .translation(Vector::new(segs[2].length.value, 0.0))
+                .density(0.0)
+                .friction(p.ground.friction.value)
+                .collision_groups(InteractionGroups::new(
+                    TOE_GROUP,
+                    GROUND_GROUP,
+                    InteractionTestMode::And,
+                )),
+            Some(links[2]),
+        );
+        Leg { links, joints, toe }
+    }
 
-        // rapier gives every angular multibody DoF a default damping of 0.1 N m s/rad, several
-        // times the cat joints' own: remove it; the simulation sets each joint's damping.
-        let (mb, _) = world
-            .multibody_joints
-            .get_mut(legs[0].joints[0])
-            .expect("leg joints exist");
-        mb.damping_mut().fill(0.0);
+    /// The joints' passive properties: damping, and the soft limits around neutral.
+    fn passive_joints(p: &BodyParams, neutral: &[f64; 3]) -> Passive {
         let lim = p.joints.limits_deg.as_array();
-        let passive = Passive {
+        Passive {
             damping: p.joints.damping.value,
             k_limit: p.joints.limit_stiffness.value,
             c_limit: p.joints.limit_damping.value,
@@ -282,32 +321,6 @@ impl Body {
                     neutral[j] + lim[j].extend.value.to_radians(),
                 )
             }),
-        };
-        let mut cat_masses = vec![(trunk, m, Vector::new(com, 0.0))];
-        for leg in &legs {
-            for j in 0..3 {
-                cat_masses.push((
-                    leg.links[j],
-                    segs[j].mass.value,
-                    Vector::new(lengths[j] / 2.0, 0.0),
-                ));
-            }
-        }
-        Self {
-            world,
-            ground_collider,
-            support,
-            rail,
-            trunk,
-            legs,
-            hip_local,
-            spine_centre_local: Vector::new(-l / 2.0, 0.0),
-            lengths,
-            neutral,
-            passive,
-            wheel_damping: t.wheel_damping.value,
-            touch_distance: p.touch_distance.value,
-            cat_masses,
         }
     }
 
@@ -498,10 +511,16 @@ impl Body {
         self.pose_of(self.trunk)
     }
 
+    /// A body-local point in world coordinates, by the body's rotation (its cosine and
+    /// sine: no angle and back, which costs an atan2 and a sin_cos per point each step).
+    fn world_point(&self, h: RigidBodyHandle, local: Vector) -> Vector {
+        let b = &self.world.bodies[h];
+        b.translation() + b.rotation().transform_vector(local)
+    }
+
     /// Hip point (world).
     pub fn hip(&self) -> [f64; 2] {
-        let p = self.trunk_pose();
-        let h = Vector::new(p.x, p.y) + rot(self.hip_local, p.angle);
+        let h = self.world_point(self.trunk, self.hip_local);
         [h.x, h.y]
     }
 
@@ -509,13 +528,17 @@ impl Body {
     pub fn leg_points(&self, leg: usize) -> [[f64; 2]; 4] {
         let mut pts = [[0.0; 2]; 4];
         for j in 0..3 {
-            let p = self.pose_of(self.legs[leg].links[j]);
-            pts[j] = [p.x, p.y];
+            let t = self.world.bodies[self.legs[leg].links[j]].translation();
+            pts[j] = [t.x, t.y];
         }
-        let f = self.pose_of(self.legs[leg].links[2]);
-        let toe = Vector::new(f.x, f.y) + rot(Vector::new(self.lengths[2], 0.0), f.angle);
-        pts[3] = [toe.x, toe.y];
+        pts[3] = self.toe(leg);
         pts
+    }
+
+    /// The toe point (world): the foot's tip.
+    pub fn toe(&self, leg: usize) -> [f64; 2] {
+        let toe = self.world_point(self.legs[leg].links[2], Vector::new(self.lengths[2], 0.0));
+        [toe.x, toe.y]
     }
 
     /// Centre of mass of the trunk and both legs (m, world): the cat without its wheeled
@@ -523,8 +546,7 @@ impl Body {
     pub fn centre_of_mass(&self) -> [f64; 2] {
         let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
         for &(h, mass, local) in &self.cat_masses {
-            let p = self.pose_of(h);
-            let c = Vector::new(p.x, p.y) + rot(local, p.angle);
+            let c = self.world_point(h, local);
             m += mass;
             mx += mass * c.x;
             my += mass * c.y;
@@ -538,16 +560,13 @@ impl Body {
 
     /// The body a push acts on and the world point where it acts.
     pub fn push_point(&self, part: BodyPart) -> (RigidBodyHandle, Vector) {
-        let trunk_point = |local: Vector| {
-            let p = self.trunk_pose();
-            Vector::new(p.x, p.y) + rot(local, p.angle)
-        };
+        let trunk_point = |local: Vector| self.world_point(self.trunk, local);
         match part {
             BodyPart::Support => (self.support, self.world.bodies[self.support].translation()),
             BodyPart::Spine => (self.trunk, trunk_point(self.spine_centre_local)),
             BodyPart::Pelvis => (self.trunk, trunk_point(self.hip_local)),
             BodyPart::Link { leg, link } => {
-                let h = self.legs[leg].links[link];
+                let h = self.legs[leg.index()].links[link.index()];
                 (h, self.world.bodies[h].center_of_mass())
             }
         }

@@ -132,7 +132,7 @@ impl Bounds {
             ranges.insert(path.clone(), range);
         }
         for (m, seg) in &file.lies_along {
-            if crate::muscle_index(m).is_none()
+            if crate::Muscle::parse(m).is_none()
                 || !["thigh", "shank", "foot"].contains(&seg.as_str())
             {
                 return Err(ParamError {

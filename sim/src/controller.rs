@@ -5,20 +5,17 @@
 use crate::network::{Kind, Network, Sensors, Signal};
 use crate::neuron::{filter_gain, Interneuron, Sensory};
 use crate::params::{ControllerParams, NeuronP, ParamError, SensoryP};
-use crate::MUSCLES;
+use crate::{Muscle, MUSCLES, SYNERGIES};
 
 /// The NPG modules.
 #[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Phase {
     /// Extensor module active (stance).
     E,
     /// Flexor module active (swing).
     F,
 }
-
-/// The MOSS synergies in a fixed order.
-pub const SYNERGIES: [&str; 4] = ["LO", "SW", "TD", "ST"];
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct LegController {
@@ -92,210 +89,246 @@ fn wire(
         .map_err(|m| perr(path, m))
 }
 
+/// Add a neuron; a duplicate name is an error at `path`.
+fn add(net: &mut Network, name: String, kind: Kind, path: &str) -> Result<usize, ParamError> {
+    net.add(name, kind).map_err(|m| perr(path, m))
+}
+
+/// NPG (Tables 3, 4): its interneurons, sensory neurons and synapses; returns E/H and F/H.
+fn build_npg(net: &mut Network, p: &ControllerParams, dt: f64) -> Result<[usize; 2], ParamError> {
+    let npg = &p.npg;
+    for (name, n) in &npg.interneurons {
+        add(
+            net,
+            format!("npg/{name}"),
+            inter(n, dt, false),
+            "controller.npg.interneurons",
+        )?;
+    }
+    for (name, s) in &npg.sensory {
+        let path = format!("controller.npg.sensory.{name}");
+        let kind = sensory(s, s.tau_ms.value, dt, &path)?;
+        add(net, format!("npg/{name}"), kind, &path)?;
+    }
+    let npg_name = |n: &str| match n {
+        "TI" | "stim" | "psi" => n.to_string(),
+        _ => format!("npg/{n}"),
+    };
+    for (key, w) in &npg.synapses {
+        let path = format!("controller.npg.synapses.{key}");
+        let (a, b) = endpoints(key, "controller.npg.synapses")?;
+        wire(net, &npg_name(a), &npg_name(b), w.value, false, &path)?;
+    }
+    let h = [
+        net.index("npg/E/H")
+            .ok_or_else(|| perr("controller.npg.interneurons", "missing E/H"))?,
+        net.index("npg/F/H")
+            .ok_or_else(|| perr("controller.npg.interneurons", "missing F/H"))?,
+    ];
+    Ok(h)
+}
+
+/// MOSS (section 3): [A] IS/IE/IG per synergy with its feed-forward IMs, [B] the feedback
+/// pathways (sensory neuron and VG each); returns each synergy's IG.
+fn build_moss(net: &mut Network, p: &ControllerParams, dt: f64) -> Result<[usize; 4], ParamError> {
+    let moss = &p.moss;
+    let contact = sensory(
+        &moss.contact_sn,
+        moss.contact_sn.tau_ms.value,
+        dt,
+        "controller.moss.contact_sn",
+    )?;
+    add(
+        net,
+        "moss/contact".into(),
+        contact,
+        "controller.moss.contact_sn",
+    )?;
+    let gate = moss.gate_weight.value;
+    let im_kind = Kind::Instant {
+        gamma: moss.im.gamma.value,
+        theta: moss.im.theta.value,
+    };
+    let mut ig = [0; 4];
+    for (k, syn) in SYNERGIES.iter().enumerate() {
+        ig[k] = build_synergy(net, moss, syn, gate, im_kind, dt)?;
+    }
+    for (no, pw) in &moss.pathways {
+        build_pathway(net, moss, no, pw, gate, dt)?;
+    }
+    Ok(ig)
+}
+
+/// One synergy's IS, IE and IG, its local synapses and its feed-forward IMs; returns IG.
+fn build_synergy(
+    net: &mut Network,
+    moss: &crate::params::MossParams,
+    syn: &str,
+    gate: f64,
+    im_kind: Kind,
+    dt: f64,
+) -> Result<usize, ParamError> {
+    let path = format!("controller.moss.synergies.{syn}");
+    let s = moss
+        .synergies
+        .get(syn)
+        .ok_or_else(|| perr(&path, "missing synergy"))?;
+    for (part, n) in [("IS", &s.is), ("IE", &s.ie), ("IG", &s.ig)] {
+        add(
+            net,
+            format!("moss/{syn}/{part}"),
+            inter(n, dt, false),
+            &path,
+        )?;
+    }
+    let local = |n: &str| match n {
+        "IS" | "IE" | "IG" => Ok(format!("moss/{syn}/{n}")),
+        "IP" => Ok(match s.module {
+            Phase::E => "npg/E/IP".to_string(),
+            Phase::F => "npg/F/IP".to_string(),
+        }),
+        "TI" => Ok("TI".to_string()),
+        "contact" => Ok("moss/contact".to_string()),
+        _ => Err(perr(
+            format!("{path}.synapses"),
+            format!("unknown local name `{n}`"),
+        )),
+    };
+    for (key, w) in &s.synapses {
+        let (a, b) = endpoints(key, &format!("{path}.synapses"))?;
+        wire(
+            net,
+            &local(a)?,
+            &local(b)?,
+            w.value,
+            false,
+            &format!("{path}.synapses.{key}"),
+        )?;
+    }
+    for (m, w) in &s.feedforward {
+        let mpath = format!("{path}.feedforward.{m}");
+        Muscle::parse(m).ok_or_else(|| perr(&mpath, "unknown muscle"))?;
+        let name = format!("moss/{syn}/IM/{m}");
+        add(net, name.clone(), im_kind, &mpath)?;
+        wire(net, "TI", &name, w.value, false, &mpath)?;
+        wire(net, &format!("moss/{syn}/IG"), &name, gate, false, &mpath)?;
+    }
+    Ok(net.index(&format!("moss/{syn}/IG")).expect("just added"))
+}
+
+/// One feedback pathway: its sensory neuron, gated by its synergy's IG, into a VG whose
+/// gain channel is TI (and the PFCM's inputs, wired later).
+fn build_pathway(
+    net: &mut Network,
+    moss: &crate::params::MossParams,
+    no: &u32,
+    pw: &crate::params::PathwayP,
+    gate: f64,
+    dt: f64,
+) -> Result<(), ParamError> {
+    let path = format!("controller.moss.pathways.{no}");
+    let sn_p = SensoryP {
+        signal: pw.signal.clone(),
+        s_off: pw.s_off.clone(),
+        kp: pw.kp.clone(),
+        kv: pw.kv.clone(),
+        tau_ms: moss.sn_tau_ms.clone(),
+    };
+    let sn = format!("moss/{}/pathway{no}", pw.synergy.name());
+    let vg = format!("{sn}/VG");
+    add(
+        net,
+        sn.clone(),
+        sensory(&sn_p, moss.sn_tau_ms.value, dt, &path)?,
+        &path,
+    )?;
+    add(net, vg.clone(), Kind::VariableGain, &path)?;
+    wire(net, &sn, &vg, 1.0, false, &path)?;
+    if let Some(g) = &pw.ti_gain {
+        wire(net, "TI", &vg, g.value, true, &path)?;
+    }
+    wire(
+        net,
+        &format!("moss/{}/IG", pw.synergy.name()),
+        &sn,
+        gate,
+        false,
+        &path,
+    )?;
+    Ok(())
+}
+
+/// PFCM (Tables 7, 8): its neurons, driven by Psi, and their synapses onto MOSS.
+fn build_pfcm(net: &mut Network, p: &ControllerParams, dt: f64) -> Result<(), ParamError> {
+    for (name, n) in &p.pfcm.neurons {
+        let pname = format!("pfcm/{name}");
+        add(
+            net,
+            pname.clone(),
+            inter(n, dt, true),
+            "controller.pfcm.neurons",
+        )?;
+        wire(
+            net,
+            "psi",
+            &pname,
+            p.pfcm.psi_weight.value,
+            false,
+            "controller.pfcm.psi_weight",
+        )?;
+    }
+    for (key, w) in &p.pfcm.synapses {
+        let path = format!("controller.pfcm.synapses.{key}");
+        let (a, b) = endpoints(key, "controller.pfcm.synapses")?;
+        // A pathway target means the gain channel (CH2) of its VG neuron.
+        let (to, ch2) = if b.contains("/pathway") {
+            (format!("moss/{b}/VG"), true)
+        } else {
+            (format!("moss/{b}"), false)
+        };
+        wire(net, &format!("pfcm/{a}"), &to, w.value, ch2, &path)?;
+    }
+    Ok(())
+}
+
+/// Motor neurons: every IM and VG output of a muscle, weight 1 (Eqs. 8-9).
+fn build_motor(net: &mut Network, p: &ControllerParams) -> Result<[usize; 7], ParamError> {
+    let moss = &p.moss;
+    let clip = p.mn_clip.as_ref().map(|c| c.value);
+    let mut mn = [0; 7];
+    for (i, m) in MUSCLES.iter().enumerate() {
+        mn[i] = add(net, format!("mn/{m}"), Kind::Motor { clip }, "")?;
+    }
+    for (no, pw) in &moss.pathways {
+        let i = pw.muscle.index();
+        let vg = net
+            .index(&format!("moss/{}/pathway{no}/VG", pw.synergy.name()))
+            .expect("added");
+        net.connect(vg, mn[i], 1.0, false);
+    }
+    for syn in SYNERGIES {
+        for m in moss.synergies[syn].feedforward.keys() {
+            let im = net.index(&format!("moss/{syn}/IM/{m}")).expect("added");
+            let m = Muscle::parse(m).expect("checked");
+            net.connect(im, mn[m.index()], 1.0, false);
+        }
+    }
+    Ok(mn)
+}
+
 impl LegController {
-    /// Build the network for one leg. `dt` in seconds.
+    /// Build the network for one leg. `dt` in seconds. The order of the neurons is the
+    /// order they are added in: sources, NPG, MOSS, PFCM, motor neurons.
     pub fn new(p: &ControllerParams, dt: f64) -> Result<Self, ParamError> {
         let mut net = Network::new();
-        let add = |net: &mut Network, name: String, kind: Kind, path: &str| {
-            net.add(name, kind).map_err(|m| perr(path, m))
-        };
         let ti = add(&mut net, "TI".into(), Kind::Source, "")?;
         let psi = add(&mut net, "psi".into(), Kind::Source, "")?;
         let stim = add(&mut net, "stim".into(), Kind::Source, "")?;
         net.set_source(ti, 1.0);
-
-        // NPG (Tables 3, 4).
-        let npg = &p.npg;
-        for (name, n) in &npg.interneurons {
-            add(
-                &mut net,
-                format!("npg/{name}"),
-                inter(n, dt, false),
-                "controller.npg.interneurons",
-            )?;
-        }
-        for (name, s) in &npg.sensory {
-            let path = format!("controller.npg.sensory.{name}");
-            let kind = sensory(s, s.tau_ms.value, dt, &path)?;
-            add(&mut net, format!("npg/{name}"), kind, &path)?;
-        }
-        let npg_name = |n: &str| match n {
-            "TI" | "stim" | "psi" => n.to_string(),
-            _ => format!("npg/{n}"),
-        };
-        for (key, w) in &npg.synapses {
-            let path = format!("controller.npg.synapses.{key}");
-            let (a, b) = endpoints(key, "controller.npg.synapses")?;
-            wire(&mut net, &npg_name(a), &npg_name(b), w.value, false, &path)?;
-        }
-        let h = [
-            net.index("npg/E/H")
-                .ok_or_else(|| perr("controller.npg.interneurons", "missing E/H"))?,
-            net.index("npg/F/H")
-                .ok_or_else(|| perr("controller.npg.interneurons", "missing F/H"))?,
-        ];
-
-        // MOSS (section 3): [A] IS/IE/IG per synergy, [B] IM per muscle, [C] pathways.
-        let moss = &p.moss;
-        let contact = sensory(
-            &moss.contact_sn,
-            moss.contact_sn.tau_ms.value,
-            dt,
-            "controller.moss.contact_sn",
-        )?;
-        add(
-            &mut net,
-            "moss/contact".into(),
-            contact,
-            "controller.moss.contact_sn",
-        )?;
-        let gate = moss.gate_weight.value;
-        let im_kind = Kind::Instant {
-            gamma: moss.im.gamma.value,
-            theta: moss.im.theta.value,
-        };
-        let mut ig = [0; 4];
-        for (k, syn) in SYNERGIES.iter().enumerate() {
-            let path = format!("controller.moss.synergies.{syn}");
-            let s = moss
-                .synergies
-                .get(*syn)
-                .ok_or_else(|| perr(&path, "missing synergy"))?;
-            if s.module != "E" && s.module != "F" {
-                return Err(perr(format!("{path}.module"), "must be E or F"));
-            }
-            for (part, n) in [("IS", &s.is), ("IE", &s.ie), ("IG", &s.ig)] {
-                add(
-                    &mut net,
-                    format!("moss/{syn}/{part}"),
-                    inter(n, dt, false),
-                    &path,
-                )?;
-            }
-            ig[k] = net.index(&format!("moss/{syn}/IG")).expect("just added");
-            let local = |n: &str| match n {
-                "IS" | "IE" | "IG" => Ok(format!("moss/{syn}/{n}")),
-                "IP" => Ok(format!("npg/{}/IP", s.module)),
-                "TI" => Ok("TI".to_string()),
-                "contact" => Ok("moss/contact".to_string()),
-                _ => Err(perr(
-                    format!("{path}.synapses"),
-                    format!("unknown local name `{n}`"),
-                )),
-            };
-            for (key, w) in &s.synapses {
-                let (a, b) = endpoints(key, &format!("{path}.synapses"))?;
-                wire(
-                    &mut net,
-                    &local(a)?,
-                    &local(b)?,
-                    w.value,
-                    false,
-                    &format!("{path}.synapses.{key}"),
-                )?;
-            }
-            for (m, w) in &s.feedforward {
-                let mpath = format!("{path}.feedforward.{m}");
-                crate::muscle_index(m).ok_or_else(|| perr(&mpath, "unknown muscle"))?;
-                let name = format!("moss/{syn}/IM/{m}");
-                add(&mut net, name.clone(), im_kind, &mpath)?;
-                wire(&mut net, "TI", &name, w.value, false, &mpath)?;
-                wire(
-                    &mut net,
-                    &format!("moss/{syn}/IG"),
-                    &name,
-                    gate,
-                    false,
-                    &mpath,
-                )?;
-            }
-        }
-        for (no, pw) in &moss.pathways {
-            let path = format!("controller.moss.pathways.{no}");
-            if !SYNERGIES.contains(&pw.synergy.as_str()) {
-                return Err(perr(format!("{path}.synergy"), "unknown synergy"));
-            }
-            crate::muscle_index(&pw.muscle)
-                .ok_or_else(|| perr(format!("{path}.muscle"), "unknown muscle"))?;
-            let sn_p = SensoryP {
-                signal: pw.signal.clone(),
-                s_off: pw.s_off.clone(),
-                kp: pw.kp.clone(),
-                kv: pw.kv.clone(),
-                tau_ms: moss.sn_tau_ms.clone(),
-            };
-            let sn = format!("moss/{}/pathway{no}", pw.synergy);
-            let vg = format!("{sn}/VG");
-            add(
-                &mut net,
-                sn.clone(),
-                sensory(&sn_p, moss.sn_tau_ms.value, dt, &path)?,
-                &path,
-            )?;
-            add(&mut net, vg.clone(), Kind::VariableGain, &path)?;
-            wire(&mut net, &sn, &vg, 1.0, false, &path)?;
-            if let Some(g) = &pw.ti_gain {
-                wire(&mut net, "TI", &vg, g.value, true, &path)?;
-            }
-            wire(
-                &mut net,
-                &format!("moss/{}/IG", pw.synergy),
-                &sn,
-                gate,
-                false,
-                &path,
-            )?;
-        }
-
-        // PFCM (Tables 7, 8).
-        for (name, n) in &p.pfcm.neurons {
-            let pname = format!("pfcm/{name}");
-            add(
-                &mut net,
-                pname.clone(),
-                inter(n, dt, true),
-                "controller.pfcm.neurons",
-            )?;
-            wire(
-                &mut net,
-                "psi",
-                &pname,
-                p.pfcm.psi_weight.value,
-                false,
-                "controller.pfcm.psi_weight",
-            )?;
-        }
-        for (key, w) in &p.pfcm.synapses {
-            let path = format!("controller.pfcm.synapses.{key}");
-            let (a, b) = endpoints(key, "controller.pfcm.synapses")?;
-            // A pathway target means the gain channel (CH2) of its VG neuron.
-            let (to, ch2) = if b.contains("/pathway") {
-                (format!("moss/{b}/VG"), true)
-            } else {
-                (format!("moss/{b}"), false)
-            };
-            wire(&mut net, &format!("pfcm/{a}"), &to, w.value, ch2, &path)?;
-        }
-
-        // Motor neurons: every IM and VG output of a muscle, weight 1 (Eqs. 8-9).
-        let clip = p.mn_clip.as_ref().map(|c| c.value);
-        let mut mn = [0; 7];
-        for (i, m) in MUSCLES.iter().enumerate() {
-            mn[i] = add(&mut net, format!("mn/{m}"), Kind::Motor { clip }, "")?;
-        }
-        for (no, pw) in &moss.pathways {
-            let i = crate::muscle_index(&pw.muscle).expect("checked");
-            let vg = net
-                .index(&format!("moss/{}/pathway{no}/VG", pw.synergy))
-                .expect("added");
-            net.connect(vg, mn[i], 1.0, false);
-        }
-        for syn in SYNERGIES {
-            for m in moss.synergies[syn].feedforward.keys() {
-                let im = net.index(&format!("moss/{syn}/IM/{m}")).expect("added");
-                net.connect(im, mn[crate::muscle_index(m).expect("checked")], 1.0, false);
-            }
-        }
+        let h = build_npg(&mut net, p, dt)?;
+        let ig = build_moss(&mut net, p, dt)?;
+        build_pfcm(&mut net, p, dt)?;
+        let mn = build_motor(&mut net, p)?;
         Ok(Self {
             net,
             ti,
@@ -303,7 +336,7 @@ impl LegController {
             stim,
             h,
             ig,
-            gate_w: gate.abs(),
+            gate_w: p.moss.gate_weight.value.abs(),
             mn,
         })
     }

@@ -144,6 +144,39 @@ impl Protocol {
         Ok(())
     }
 
+    /// The rules of a protocol, wherever it comes from (a file, the command line, a
+    /// session's replay): the duration, warm-up, first step, ramp and schedule. Errors name
+    /// the field as a protocol file spells it. A warm-up at or past the duration is allowed
+    /// (a short recording, say): the run then has no steps to measure.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if !(self.duration_s.is_finite()
+            && self.duration_s > 0.0
+            && self.duration_s <= MAX_DURATION_S)
+        {
+            return fail(
+                "duration_s".into(),
+                format!("must be in (0, {MAX_DURATION_S}]"),
+            );
+        }
+        if !(self.warmup_s.is_finite() && self.warmup_s >= 0.0) {
+            return fail("warmup_s".into(), "must be >= 0".into());
+        }
+        if self
+            .first_step_at_s
+            .is_some_and(|t| !(t.is_finite() && t >= 0.0))
+        {
+            return fail(
+                "first_step_at_s".into(),
+                "must be >= 0 (or null: never)".into(),
+            );
+        }
+        if !(self.psi_ramp_s.is_finite() && self.psi_ramp_s >= 0.0) {
+            return fail("psi_ramp_s".into(), "must be >= 0".into());
+        }
+        Self::check_schedule(&self.psi_schedule)
+            .or_else(|(i, e)| fail(format!("psi_schedule[{i}]"), e))
+    }
+
     /// Constant-Psi segments: (start, end, Psi).
     pub fn segments(&self) -> Vec<(f64, f64, f64)> {
         let mut v = Vec::new();
@@ -383,7 +416,21 @@ pub fn run(
     Ok((sim, report))
 }
 
-/// An experiment protocol file (`experiments/*.json`): a named, versioned description of
+/// The shipped protocols (`sim/experiments/`), embedded so `felis` finds them by name from
+/// any folder.
+pub const EMBEDDED: [(&str, &str); 4] = [
+    ("fig9", include_str!("../experiments/fig9.json")),
+    ("sweep", include_str!("../experiments/sweep.json")),
+    ("perturb", include_str!("../experiments/perturb.json")),
+    ("oscillator", include_str!("../experiments/oscillator.json")),
+];
+
+/// The text of a shipped protocol by name.
+pub fn embedded(name: &str) -> Option<&'static str> {
+    EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
+/// An experiment protocol file (`sim/experiments/*.json`): a named, versioned description of
 /// one run, or of a sweep (one run per Psi value).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Experiment {
@@ -429,7 +476,7 @@ impl ParamsSource {
     }
 }
 
-/// The file's shape; see `experiments/README.md`.
+/// The file's shape; see `sim/experiments/README.md`.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct ExperimentFile {
@@ -515,6 +562,72 @@ impl InputFile {
     }
 }
 
+fn fail<T>(path: String, message: String) -> Result<T, ParamError> {
+    Err(ParamError { path, message })
+}
+
+/// The file's own fields: its name, version and time step (the protocol's are
+/// `Protocol::validate`'s).
+fn check_header(f: &ExperimentFile) -> Result<(), ParamError> {
+    if f.name.is_empty()
+        || !f
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return fail("name".into(), "must be non-empty, of A-Za-z0-9_-".into());
+    }
+    if f.version == 0 {
+        return fail("version".into(), "must be >= 1".into());
+    }
+    if let Some(dt) = f.dt_s {
+        crate::sim::check_dt(dt).or_else(|e| fail("dt_s".into(), e))?;
+    }
+    Ok(())
+}
+
+/// The file's `params`: a set's name (or file), or a whole set inline.
+fn params_source(v: serde_json::Value) -> Result<ParamsSource, ParamError> {
+    match v {
+        serde_json::Value::String(name) => Ok(ParamsSource::Named(name)),
+        v @ serde_json::Value::Object(_) => Ok(ParamsSource::Inline(Box::new(
+            ParamSet::from_json(&v.to_string()).or_else(|e| {
+                let path = match e.path.as_str() {
+                    "" => "params".to_string(),
+                    p => format!("params.{p}"),
+                };
+                fail(path, e.message)
+            })?,
+        ))),
+        _ => fail(
+            "params".into(),
+            "a set's name, a file, or a parameter-set object".into(),
+        ),
+    }
+}
+
+/// The Psi schedule: `psi_schedule`, or the first value of `sweep_psi` (checked with
+/// the rest of the protocol).
+fn schedule(f: &ExperimentFile) -> Result<Vec<(f64, f64)>, ParamError> {
+    match (&f.psi_schedule, &f.sweep_psi) {
+        (Some(s), None) => Ok(s.clone()),
+        (None, Some(values)) => {
+            if values.is_empty() {
+                return fail("sweep_psi".into(), "needs at least one value".into());
+            }
+            if let Some(i) = values.iter().position(|p| !crate::sim::psi_ok(*p)) {
+                return fail(format!("sweep_psi[{i}]"), "Psi must be in [0, 1]".into());
+            }
+            Ok(vec![(0.0, values[0])])
+        }
+        (Some(_), Some(_)) => fail(
+            "sweep_psi".into(),
+            "give psi_schedule or sweep_psi, not both".into(),
+        ),
+        (None, None) => fail("psi_schedule".into(), "missing (or give sweep_psi)".into()),
+    }
+}
+
 /// The entries of `list` (the file's field `key`: `perturbations` or `inputs`) as timed
 /// inputs: each within [0, duration_s), sorted by time, and valid; errors name the entry's
 /// field. A perturbation is a push: it has a `body` and no other kind of input's fields.
@@ -575,91 +688,21 @@ pub const MAX_DURATION_S: f64 = 3600.0;
 impl Experiment {
     /// Parse and check a protocol file; the error names the offending field.
     pub fn from_json(text: &str) -> Result<Self, ParamError> {
-        let f: ExperimentFile = parse_json(text)?;
-        fn fail<T>(path: String, message: String) -> Result<T, ParamError> {
-            Err(ParamError { path, message })
-        }
-        if f.name.is_empty()
-            || !f
-                .name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-        {
-            return fail("name".into(), "must be non-empty, of A-Za-z0-9_-".into());
-        }
-        if f.version == 0 {
-            return fail("version".into(), "must be >= 1".into());
-        }
-        if !(f.duration_s.is_finite() && f.duration_s > 0.0 && f.duration_s <= MAX_DURATION_S) {
-            return fail(
-                "duration_s".into(),
-                format!("must be in (0, {MAX_DURATION_S}]"),
-            );
-        }
-        if let Some(dt) = f.dt_s {
-            crate::sim::check_dt(dt).or_else(|e| fail("dt_s".into(), e))?;
-        }
-        if !(f.warmup_s.is_finite() && f.warmup_s >= 0.0 && f.warmup_s < f.duration_s) {
-            return fail(
-                "warmup_s".into(),
-                "must be >= 0 and below duration_s".into(),
-            );
-        }
-        if f.first_step_at_s
-            .is_some_and(|t| !(t.is_finite() && t >= 0.0))
-        {
-            return fail(
-                "first_step_at_s".into(),
-                "must be >= 0 (or null: never)".into(),
-            );
-        }
-        let params = match f.params {
-            serde_json::Value::String(name) => ParamsSource::Named(name),
-            v @ serde_json::Value::Object(_) => ParamsSource::Inline(Box::new(
-                ParamSet::from_json(&v.to_string()).or_else(|e| {
-                    let path = match e.path.as_str() {
-                        "" => "params".to_string(),
-                        p => format!("params.{p}"),
-                    };
-                    fail(path, e.message)
-                })?,
-            )),
-            _ => {
-                return fail(
-                    "params".into(),
-                    "a set's name, a file, or a parameter-set object".into(),
-                )
-            }
+        let mut f: ExperimentFile = parse_json(text)?;
+        check_header(&f)?;
+        let params = params_source(std::mem::take(&mut f.params))?;
+        let mut protocol = Protocol {
+            psi_schedule: schedule(&f)?,
+            psi_ramp_s: f.psi_ramp_s,
+            duration_s: f.duration_s,
+            warmup_s: f.warmup_s,
+            first_leg: f.first_leg,
+            first_step_at_s: f.first_step_at_s,
+            perturbations: Vec::new(),
+            inputs: Vec::new(),
         };
-        if !(f.psi_ramp_s.is_finite() && f.psi_ramp_s >= 0.0) {
-            return fail("psi_ramp_s".into(), "must be >= 0".into());
-        }
-        let schedule = match (f.psi_schedule, &f.sweep_psi) {
-            (Some(s), None) => {
-                Protocol::check_schedule(&s)
-                    .or_else(|(i, e)| fail(format!("psi_schedule[{i}]"), e))?;
-                s
-            }
-            (None, Some(values)) => {
-                if values.is_empty() {
-                    return fail("sweep_psi".into(), "needs at least one value".into());
-                }
-                if let Some(i) = values.iter().position(|p| !crate::sim::psi_ok(*p)) {
-                    return fail(format!("sweep_psi[{i}]"), "Psi must be in [0, 1]".into());
-                }
-                vec![(0.0, values[0])]
-            }
-            (Some(_), Some(_)) => {
-                return fail(
-                    "sweep_psi".into(),
-                    "give psi_schedule or sweep_psi, not both".into(),
-                )
-            }
-            (None, None) => {
-                return fail("psi_schedule".into(), "missing (or give sweep_psi)".into())
-            }
-        };
-        let perturbations = timed_inputs(f.perturbations, "perturbations", f.duration_s)?
+        protocol.validate()?;
+        protocol.perturbations = timed_inputs(f.perturbations, "perturbations", f.duration_s)?
             .into_iter()
             .map(|x| match x.input {
                 Input::Push { body, push } => TimedPush {
@@ -670,23 +713,14 @@ impl Experiment {
                 _ => unreachable!("a perturbation is a push (checked)"),
             })
             .collect();
-        let inputs = timed_inputs(f.inputs, "inputs", f.duration_s)?;
+        protocol.inputs = timed_inputs(f.inputs, "inputs", f.duration_s)?;
         Ok(Experiment {
             name: f.name,
             version: f.version,
             description: f.description,
             params,
             dt_s: f.dt_s,
-            protocol: Protocol {
-                psi_schedule: schedule,
-                psi_ramp_s: f.psi_ramp_s,
-                duration_s: f.duration_s,
-                warmup_s: f.warmup_s,
-                first_leg: f.first_leg,
-                first_step_at_s: f.first_step_at_s,
-                perturbations,
-                inputs,
-            },
+            protocol,
             sweep_psi: f.sweep_psi,
         })
     }
@@ -811,22 +845,16 @@ mod tests {
 
     #[test]
     fn shipped_protocols_parse() {
-        for text in [
-            include_str!("../../experiments/fig9.json"),
-            include_str!("../../experiments/sweep.json"),
-            include_str!("../../experiments/perturb.json"),
-            include_str!("../../experiments/oscillator.json"),
-        ] {
+        for (_, text) in EMBEDDED {
             let e = Experiment::from_json(text).unwrap();
             assert!(!e.runs().is_empty(), "{}", e.name);
         }
-        let sweep = Experiment::from_json(include_str!("../../experiments/sweep.json")).unwrap();
+        let sweep = Experiment::from_json(embedded("sweep").unwrap()).unwrap();
         let runs = sweep.runs();
         assert_eq!(runs.len(), 11);
         assert_eq!(runs[0].psi_schedule, vec![(0.0, 0.05)]);
         assert_eq!(runs[10].psi_schedule, vec![(0.0, 0.55)]);
-        let perturb =
-            Experiment::from_json(include_str!("../../experiments/perturb.json")).unwrap();
+        let perturb = Experiment::from_json(embedded("perturb").unwrap()).unwrap();
         assert_eq!(
             perturb.protocol.perturbations[0],
             TimedPush {
@@ -866,7 +894,7 @@ mod tests {
             (format!(r#"{{{BASE}}}"#), "psi_schedule"),
             (format!(r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "sweep_psi": [0.1]}}"#), "sweep_psi"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1, -0.1]}}"#), "sweep_psi[1]"),
-            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "warmup_s": 20}}"#), "warmup_s"),
+            (format!(r#"{{{BASE}, "sweep_psi": [0.1], "warmup_s": -1}}"#), "warmup_s"),
             (format!(r#"{{{BASE}, "sweep_psi": [0.1], "dt_s": 0}}"#), "dt_s"),
             (r#"{"name": "a b", "version": 1, "description": "d", "duration_s": 1, "sweep_psi": [0.1]}"#.to_string(), "name"),
             (r#"{"name": "t", "version": 1, "description": "d", "duration_s": -1, "sweep_psi": [0.1]}"#.to_string(), "duration_s"),
@@ -972,17 +1000,13 @@ mod tests {
 
     #[test]
     fn a_file_written_reads_back_the_same() {
-        for text in [
-            include_str!("../../experiments/fig9.json"),
-            include_str!("../../experiments/sweep.json"),
-            include_str!("../../experiments/perturb.json"),
-            include_str!("../../experiments/oscillator.json"),
-            &format!(
-                r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "first_step_at_s": null, "dt_s": 0.00025,
+        let inline = format!(
+            r#"{{{BASE}, "psi_schedule": [[0, 0.2]], "first_step_at_s": null, "dt_s": 0.00025,
                     "inputs": [{{"t_s": 0.05, "first_step": "right"}}, {{"t_s": 1, "psi": 0.4, "ramp_s": 0.5}},
                     {{"t_s": 2, "body": "spine", "force": [1, 0], "duration_s": 0.5}}]}}"#
-            ),
-        ] {
+        );
+        let texts = EMBEDDED.iter().map(|(_, t)| *t).chain([inline.as_str()]);
+        for text in texts {
             let e = Experiment::from_json(text).unwrap();
             let again = Experiment::from_json(&e.to_json().to_string()).unwrap();
             assert_eq!(again, e);

@@ -11,6 +11,7 @@
 // Joint- and muscle-indexed numerics read best as index loops.
 #![allow(clippy::needless_range_loop)]
 
+pub mod anatomy;
 pub mod body;
 pub mod bounds;
 pub mod controller;
@@ -25,17 +26,10 @@ pub mod robustness;
 pub mod sim;
 pub mod study;
 
-pub use controller::{LegController, Phase, SYNERGIES};
+pub use anatomy::{
+    BodyPart, Joint, Leg, Link, Muscle, Synergy, JOINTS, LEGS, LINKS, MUSCLES, SYNERGIES,
+};
+pub use controller::{LegController, Phase};
 pub use gait::{Gait, LegSummary, Step, StepFigures};
 pub use params::{ParamError, ParamSet};
-pub use sim::{Event, FallReason, Input, InputError, Leg, Observation, Push, Simulation, Status};
-
-/// The seven muscles of a leg, in the order used everywhere.
-pub const MUSCLES: [&str; 7] = ["IP", "AB", "PB", "VL", "Gas", "TA", "Sol"];
-/// The three joints of a leg.
-pub const JOINTS: [&str; 3] = ["hip", "knee", "ankle"];
-
-/// Index of a muscle by its name.
-pub fn muscle_index(name: &str) -> Option<usize> {
-    MUSCLES.iter().position(|m| *m == name)
-}
+pub use sim::{Event, FallReason, Input, InputError, Observation, Push, Simulation, Status};

@@ -25,7 +25,7 @@ impl Signal {
             return Some(Signal::Contact);
         }
         let (kind, m) = s.split_once('_')?;
-        let i = crate::muscle_index(m)?;
+        let i = crate::Muscle::parse(m)?.index();
         match kind {
             "x" => Some(Signal::Length(i)),
             "f" => Some(Signal::Force(i)),

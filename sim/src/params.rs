@@ -124,7 +124,7 @@ pub struct MossParams {
 #[serde(deny_unknown_fields)]
 pub struct SynergyP {
     /// NPG module that allows it: `E` or `F`.
-    pub module: String,
+    pub module: crate::Phase,
     #[serde(rename = "IS")]
     pub is: NeuronP,
     #[serde(rename = "IE")]
@@ -141,12 +141,12 @@ pub struct SynergyP {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PathwayP {
-    pub synergy: String,
+    pub synergy: crate::Synergy,
     pub signal: String,
     pub s_off: P,
     pub kp: P,
     pub kv: P,
-    pub muscle: String,
+    pub muscle: crate::Muscle,
     pub ti_gain: Option<P>,
 }
 

@@ -5,7 +5,9 @@
 //! 2. apply muscle, passive and external torques/forces; step the physics to t + dt;
 //! 3. step both controllers with s(t), giving a(t + dt); detect events and falls.
 
-use crate::body::{Body, BodyPart, Pose2, LEGS, LINKS};
+pub use crate::anatomy::Leg;
+use crate::anatomy::{BodyPart, LEGS, LINKS};
+use crate::body::{Body, Pose2};
 use crate::controller::{LegController, Phase};
 use crate::gait::Gait;
 use crate::mechanics::{Mechanics, MechanicsReport};
@@ -139,30 +141,6 @@ impl Input {
             Input::FirstStep { .. } => Ok(()),
             Input::Push { body, push } => push.check(body).map(|_| ()),
         }
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Leg {
-    #[default]
-    Left,
-    Right,
-}
-
-impl Leg {
-    pub fn index(self) -> usize {
-        self as usize
-    }
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "left" => Some(Leg::Left),
-            "right" => Some(Leg::Right),
-            _ => None,
-        }
-    }
-    pub fn name(self) -> &'static str {
-        LEGS[self.index()]
     }
 }
 
@@ -635,7 +613,7 @@ impl Simulation {
     }
 
     fn toe_rel_x(&self, leg: usize) -> f64 {
-        self.body.leg_points(leg)[3][0] - self.body.hip()[0]
+        self.body.toe(leg)[0] - self.body.hip()[0]
     }
 
     fn detect_events(&mut self) {
@@ -656,7 +634,7 @@ impl Simulation {
                     self.events.push(Event::LiftOff { leg, t, toe_rel_x });
                 }
             }
-            let toe = self.body.leg_points(l)[3][1] - self.toe_radius;
+            let toe = self.body.toe(l)[1] - self.toe_radius;
             self.gait.toe_height(l, toe);
             let phase = self.lcs[l].phase();
             if phase != self.phase[l] {
@@ -841,7 +819,10 @@ mod tests {
         }
         assert_eq!(
             BodyPart::parse("right/shank"),
-            Some(BodyPart::Link { leg: 1, link: 1 })
+            Some(BodyPart::Link {
+                leg: Leg::Right,
+                link: crate::anatomy::Link::Shank
+            })
         );
         assert_eq!(BodyPart::parse("right/tail"), None);
     }

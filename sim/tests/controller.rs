@@ -1,6 +1,6 @@
 //! The leg controller alone, under synthetic sensory input (no body).
 use felis_sim::network::Sensors;
-use felis_sim::{muscle_index, LegController, ParamSet, Phase};
+use felis_sim::{LegController, Muscle, ParamSet, Phase};
 
 const DT: f64 = 0.0005;
 
@@ -17,9 +17,9 @@ fn sensors(x_ip: f64, x_ab: f64, f_sol: f64, contact: bool) -> Sensors {
         contact,
         ..Default::default()
     };
-    s.x[muscle_index("IP").unwrap()] = x_ip;
-    s.x[muscle_index("AB").unwrap()] = x_ab;
-    s.f[muscle_index("Sol").unwrap()] = f_sol;
+    s.x[Muscle::IP.index()] = x_ip;
+    s.x[Muscle::AB.index()] = x_ab;
+    s.f[Muscle::Sol.index()] = f_sol;
     s
 }
 

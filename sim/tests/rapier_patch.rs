@@ -1,4 +1,4 @@
-//! The vendored rapier2d-f64 patch (vendor/rapier2d-f64/FELIS-PATCH.md) against upstream's
+//! The vendored rapier2d-f64 patch (sim/vendor/rapier2d-f64/FELIS-PATCH.md) against upstream's
 //! generic multibody dynamics, which the patch keeps reachable through
 //! `Multibody::set_generic_dynamics`: the Felis rig walking under its controllers must follow
 //! the same trajectory either way. The patch claims bit-identical results; the test allows

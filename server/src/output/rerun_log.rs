@@ -5,7 +5,7 @@
 
 use crate::output::blueprint::{self, Pane};
 use crate::output::channels::{neuron_groups, CHANNELS};
-use felis_sim::body::LEGS;
+use felis_sim::LEGS;
 use felis_sim::{Event, Push, Simulation};
 use rerun::blueprint::components::ContainerKind;
 use rerun::{Color, RecordingStream};

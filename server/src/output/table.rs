@@ -4,8 +4,8 @@
 
 use crate::output::channels::{neuron_groups, neuron_name, CHANNELS};
 use anyhow::{bail, Context, Result};
-use felis_sim::body::LEGS;
 use felis_sim::Simulation;
+use felis_sim::LEGS;
 use std::sync::Arc;
 
 /// One column: its name, unit ("" for a pure number) and values.

@@ -187,14 +187,17 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Body<T> {
     }
 }
 
-async fn send(st: &AppState, cmd: Command) -> Result<Json<Value>, ApiError> {
+async fn send(st: &AppState, cmd: Command) -> Result<Json<Applied>, ApiError> {
     let reply = st
         .live
         .send(cmd)
         .await
         .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, e, None))?;
     let step = reply?;
-    Ok(Json(json!({"ok": true, "applied_at_step": step})))
+    Ok(Json(Applied {
+        applied_at_step: step,
+        ok: true,
+    }))
 }
 
 fn finite(field: &str, v: f64) -> Result<f64, ApiError> {
@@ -219,7 +222,7 @@ struct PsiReq {
 async fn put_psi(
     State(st): State<AppState>,
     Body(r): Body<PsiReq>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Applied>, ApiError> {
     let input = Input::Psi {
         psi: finite("psi", r.psi)?,
         ramp_s: finite("ramp_s", r.ramp_s)?,
@@ -238,7 +241,7 @@ struct LegReq {
 async fn first_step(
     State(st): State<AppState>,
     Body(r): Body<LegReq>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Applied>, ApiError> {
     let leg = Leg::parse(&r.leg)
         .ok_or_else(|| ApiError::invalid("leg", "must be \"left\" or \"right\""))?;
     send(&st, Command::Input(Input::FirstStep { first_step: leg })).await
@@ -261,18 +264,18 @@ struct PerturbReq {
 async fn perturb(
     State(st): State<AppState>,
     Body(r): Body<PerturbReq>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Applied>, ApiError> {
     let push = Push::from_fields(r.impulse, r.force, r.duration_s)?;
     send(&st, Command::Input(Input::Push { body: r.body, push })).await
 }
 
 #[utoipa::path(post, path = "/api/pause", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
-async fn pause(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+async fn pause(State(st): State<AppState>) -> Result<Json<Applied>, ApiError> {
     send(&st, Command::Pause).await
 }
 
 #[utoipa::path(post, path = "/api/resume", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
-async fn resume(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+async fn resume(State(st): State<AppState>) -> Result<Json<Applied>, ApiError> {
     send(&st, Command::Resume).await
 }
 
@@ -290,7 +293,7 @@ struct ResetReq {
 async fn reset(
     State(st): State<AppState>,
     Body(r): Body<ResetReq>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Applied>, ApiError> {
     let params = match r.params {
         None => None,
         Some(Value::String(name)) => {
@@ -325,9 +328,9 @@ struct RateReq {
 /// A command's answer.
 #[derive(serde::Serialize, ToSchema)]
 struct Applied {
-    ok: bool,
     /// The simulation step at whose boundary the command applied.
     applied_at_step: u64,
+    ok: bool,
 }
 
 /// Every error.
@@ -342,7 +345,7 @@ struct ErrorBody {
 async fn put_rate(
     State(st): State<AppState>,
     Body(r): Body<RateReq>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Applied>, ApiError> {
     let rate = parse_rate(&r.rate).map_err(|m| ApiError::invalid("rate", m))?;
     send(&st, Command::SetRate(rate)).await
 }
@@ -393,14 +396,14 @@ struct RecordingReq {
 async fn start_recording(
     State(st): State<AppState>,
     Body(r): Body<RecordingReq>,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Json<Applied>, ApiError> {
     check_recording_name(&r.name).map_err(|m| ApiError::invalid("name", m))?;
     let path = st.recordings_dir.join(format!("{}.rrd", r.name));
     send(&st, Command::StartRecording { name: r.name, path }).await
 }
 
 #[utoipa::path(delete, path = "/api/recordings/current", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "no recording in progress", body = ErrorBody)))]
-async fn stop_recording(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+async fn stop_recording(State(st): State<AppState>) -> Result<Json<Applied>, ApiError> {
     send(&st, Command::StopRecording).await
 }
 
@@ -500,17 +503,16 @@ async fn state(State(st): State<AppState>) -> Response {
 }
 
 #[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = crate::serve::live::Metrics)))]
-async fn metrics(State(st): State<AppState>) -> Json<Value> {
-    Json(serde_json::to_value(&st.live.snapshot.borrow().metrics).expect("serialises"))
+async fn metrics(State(st): State<AppState>) -> Json<crate::serve::live::Metrics> {
+    Json(st.live.snapshot.borrow().metrics.clone())
 }
 
 #[utoipa::path(get, path = "/api/params", responses((status = 200, description = "the running parameter set, in the parameter file's format (sim/params/README.md)", body = Object)))]
-async fn params(State(st): State<AppState>) -> Json<Value> {
-    let params = st.live.snapshot.borrow().session.params.clone();
-    Json(serde_json::to_value(&*params).expect("serialises"))
+async fn params(State(st): State<AppState>) -> Json<ParamSet> {
+    Json(ParamSet::clone(&st.live.snapshot.borrow().session.params))
 }
 
-#[utoipa::path(get, path = "/api/session", responses((status = 200, description = "the session since the start or the last reset as an experiment file (experiments/README.md): the parameter set, the Psi it began with, and every input (Psi, first step, push) at the step it applied, as `t_s` = step x dt; `felis run --experiment` of it steps through the same states and gives the same gait figures as `GET /api/metrics` at the same step", body = Object), (status = 409, description = "not replayable: nothing has run yet, longer than an experiment may last, or too many inputs", body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/session", responses((status = 200, description = "the session since the start or the last reset as an experiment file (sim/experiments/README.md): the parameter set, the Psi it began with, and every input (Psi, first step, push) at the step it applied, as `t_s` = step x dt; `felis run --experiment` of it steps through the same states and gives the same gait figures as `GET /api/metrics` at the same step", body = Object), (status = 409, description = "not replayable: nothing has run yet, longer than an experiment may last, or too many inputs", body = ErrorBody)))]
 async fn session(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     let snap = st.live.snapshot.borrow().clone();
     let e = snap

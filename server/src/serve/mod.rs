@@ -2,4 +2,5 @@
 //! dashboard's files (`web`). Nothing else imports it but `main` and the benches.
 pub mod api;
 pub mod live;
+pub mod server;
 pub mod web;

@@ -113,12 +113,75 @@ fn listed(v: impl IntoIterator<Item = Option<f64>>, scale: f64, digits: usize) -
         .join(" ")
 }
 
+/// The 30 s runs the checks read, all made in parallel: the study's range and high Psi
+/// (left leg first), and at Psi 0.05/0.25/0.45 half the time step and the right leg first.
+struct Runs {
+    jobs: Vec<(f64, Option<f64>, Leg)>,
+    runs: Vec<Report>,
+    /// The set's own time step (s).
+    dt: f64,
+}
+
+/// Three Psi across the study's range: the dt-halving and other-leg runs, and the levels
+/// of the abrupt Psi steps.
+const ACROSS: [f64; 3] = [0.05, 0.25, 0.45];
+
+impl Runs {
+    fn new(params: &ParamSet) -> Result<Self> {
+        let dt = params.sim.dt_ms.value * 1e-3;
+        let mut jobs: Vec<(f64, Option<f64>, Leg)> = STUDY
+            .iter()
+            .chain(&HIGH)
+            .map(|&psi| (psi, None, Leg::Left))
+            .collect();
+        for psi in ACROSS {
+            jobs.push((psi, Some(dt / 2.0), Leg::Left));
+            jobs.push((psi, None, Leg::Right));
+        }
+        let runs = jobs
+            .par_iter()
+            .map(|&(psi, dt, leg)| run(params, dt, psi, leg))
+            .collect::<Result<_>>()?;
+        Ok(Self { jobs, runs, dt })
+    }
+
+    fn find(&self, psi: f64, dt: Option<f64>, leg: Leg) -> &Report {
+        let i = self
+            .jobs
+            .iter()
+            .position(|j| j.0 == psi && j.1 == dt && j.2 == leg)
+            .expect("a job");
+        &self.runs[i]
+    }
+
+    /// The runs over the study's range at the set's time step, left leg first.
+    fn study(&self) -> Vec<&Report> {
+        STUDY
+            .iter()
+            .map(|&p| self.find(p, None, Leg::Left))
+            .collect()
+    }
+}
+
 /// Every check of the set, in the order.
 pub fn checks(params: &ParamSet) -> Result<Vec<Check>> {
-    let mut out = Vec::new();
+    let mut out = vec![bounds_check(params)?];
+    let runs = Runs::new(params)?;
+    let study = runs.study();
+    out.extend(mechanics_checks(&study));
+    out.extend(speed_checks(&study));
+    out.push(high_psi_check(&runs, study[8].figures.speed_m_s));
+    out.extend(push_checks(params)?);
+    out.push(psi_step_check(params)?);
+    out.extend(swing_checks(&study));
+    out.extend(numerics_checks(&runs));
+    Ok(out)
+}
+
+fn bounds_check(params: &ParamSet) -> Result<Check> {
     let bounds = felis_sim::bounds::Bounds::embedded().map_err(|e| anyhow::anyhow!("{e}"))?;
     let v = bounds.check(params);
-    out.push(check(
+    Ok(check(
         "every body value inside its physiological range",
         if v.is_empty() {
             "all inside".to_string()
@@ -129,29 +192,11 @@ pub fn checks(params: &ParamSet) -> Result<Vec<Check>> {
                 .join(", ")
         },
         v.is_empty(),
-    ));
-    // The runs, all in parallel: the study's range, high Psi, dt halving, the other leg.
-    let mut jobs: Vec<(f64, Option<f64>, Leg)> = Vec::new();
-    let dt = params.sim.dt_ms.value * 1e-3;
-    for &psi in STUDY.iter().chain(&HIGH) {
-        jobs.push((psi, None, Leg::Left));
-    }
-    for psi in [0.05, 0.25, 0.45] {
-        jobs.push((psi, Some(dt / 2.0), Leg::Left));
-        jobs.push((psi, None, Leg::Right));
-    }
-    let runs: Vec<Report> = jobs
-        .par_iter()
-        .map(|&(psi, dt, leg)| run(params, dt, psi, leg))
-        .collect::<Result<_>>()?;
-    let find = |psi: f64, dt: Option<f64>, leg: Leg| {
-        let i = jobs
-            .iter()
-            .position(|j| j.0 == psi && j.1 == dt && j.2 == leg)
-            .expect("a job");
-        &runs[i]
-    };
-    let study: Vec<&Report> = STUDY.iter().map(|&p| find(p, None, Leg::Left)).collect();
+    ))
+}
+
+/// Joint-limit share and peak force over the study's range.
+fn mechanics_checks(study: &[&Report]) -> [Check; 2] {
     let worst_share = study
         .iter()
         .map(|r| r.mechanics.worst_limit_share)
@@ -160,59 +205,69 @@ pub fn checks(params: &ParamSet) -> Result<Vec<Check>> {
         .iter()
         .map(|r| r.mechanics.worst_force_over_fmax)
         .fold(0.0, f64::max);
-    out.push(check(
-        "joint-limit torque share below 10 % at every joint, Psi 0.05-0.45",
-        format!("worst {:.1} %", 100.0 * worst_share),
-        worst_share < 0.10,
-    ));
-    out.push(check(
-        "peak muscle force at most 1.5 fmax",
-        format!("worst {worst_force:.2} fmax"),
-        worst_force <= 1.5,
-    ));
+    [
+        check(
+            "joint-limit torque share below 10 % at every joint, Psi 0.05-0.45",
+            format!("worst {:.1} %", 100.0 * worst_share),
+            worst_share < 0.10,
+        ),
+        check(
+            "peak muscle force at most 1.5 fmax",
+            format!("worst {worst_force:.2} fmax"),
+            worst_force <= 1.5,
+        ),
+    ]
+}
+
+/// No fall or stall, alternation, and the speed's trend and range over the study's Psi.
+fn speed_checks(study: &[&Report]) -> [Check; 5] {
     let falls: Vec<String> = study
         .iter()
         .filter_map(|r| ended(r).map(|e| format!("Psi {}: {e}", r.psi)))
         .collect();
-    out.push(check(
-        "Psi 0.05-0.45: no fall or stall in 30 s",
-        if falls.is_empty() {
-            "none".into()
-        } else {
-            falls.join("; ")
-        },
-        falls.is_empty(),
-    ));
     let lags: Vec<Option<f64>> = study.iter().map(|r| r.figures.phase_lag).collect();
     let lag_ok = lags.iter().all(|&l| felis_sim::study::alternating(l));
-    out.push(check(
-        "phase lag 0.5 +/- 0.1 at every Psi",
-        listed(lags.iter().copied(), 1.0, 2),
-        lag_ok,
-    ));
     let speeds: Vec<f64> = study.iter().map(|r| r.figures.speed_m_s).collect();
     let rising = speeds.windows(2).all(|w| w[1] > w[0]);
-    out.push(check(
-        "speed strictly rising with Psi",
-        listed(speeds.iter().map(|&s| Some(s)), 1.0, 3),
-        rising,
-    ));
-    out.push(check(
-        "at most 0.15 m/s at Psi 0.05",
-        format!("{:.3} m/s", speeds[0]),
-        speeds[0] <= 0.15 && ended(study[0]).is_none(),
-    ));
-    out.push(check(
-        "at least 0.80 m/s at Psi 0.45",
-        format!("{:.3} m/s", speeds[8]),
-        speeds[8] >= 0.80,
-    ));
-    // Above the study's range.
-    let v45 = speeds[8];
+    [
+        check(
+            "Psi 0.05-0.45: no fall or stall in 30 s",
+            if falls.is_empty() {
+                "none".into()
+            } else {
+                falls.join("; ")
+            },
+            falls.is_empty(),
+        ),
+        check(
+            "phase lag 0.5 +/- 0.1 at every Psi",
+            listed(lags.iter().copied(), 1.0, 2),
+            lag_ok,
+        ),
+        check(
+            "speed strictly rising with Psi",
+            listed(speeds.iter().map(|&s| Some(s)), 1.0, 3),
+            rising,
+        ),
+        check(
+            "at most 0.15 m/s at Psi 0.05",
+            format!("{:.3} m/s", speeds[0]),
+            speeds[0] <= 0.15 && ended(study[0]).is_none(),
+        ),
+        check(
+            "at least 0.80 m/s at Psi 0.45",
+            format!("{:.3} m/s", speeds[8]),
+            speeds[8] >= 0.80,
+        ),
+    ]
+}
+
+/// Above the study's range: no fall or stall, and the speed saturates or the gait slows.
+fn high_psi_check(runs: &Runs, v45: f64) -> Check {
     let high: Vec<String> = HIGH
         .iter()
         .map(|&p| {
-            let r = find(p, None, Leg::Left);
+            let r = runs.find(p, None, Leg::Left);
             let ok = ended(r).is_none()
                 && ((r.figures.speed_m_s - v45).abs() <= 0.1 * v45
                     || r.figures.mean_of_legs(|s| s.period_s) >= 0.3);
@@ -228,99 +283,147 @@ pub fn checks(params: &ParamSet) -> Result<Vec<Check>> {
             )
         })
         .collect();
-    out.push(check(
+    check(
         "Psi 0.50-1.0: no fall or stall; speed within 10 % of Psi 0.45's, or a period of at least 0.3 s",
         high.join("; "),
         !high.iter().any(|h| h.ends_with("(fails)")),
-    ));
-    // Pushes over the cycle.
+    )
+}
+
+/// Pushes over the cycle.
+fn push_checks(params: &ParamSet) -> Result<[Check; 2]> {
     let (cases, pushes) = push_scan(params, None, &[0.1, 0.3, 0.45], 12, &[0.5, 1.0], 5.0)?;
     let n = cases.len();
-    let recovered = pushes
-        .iter()
-        .filter(|p| p.as_ref().is_some_and(|p| p.outcome == Outcome::Recovered))
-        .count();
-    let stalled = pushes
-        .iter()
-        .filter(|p| p.as_ref().is_some_and(|p| p.outcome == Outcome::Stalled))
-        .count();
-    let fell_small = pushes
-        .iter()
-        .filter(|p| {
-            p.as_ref()
-                .is_some_and(|p| p.outcome == Outcome::Fell && p.case.impulse.abs() <= 0.5)
-        })
-        .count();
+    let count = |f: &dyn Fn(&rb::PushResult) -> bool| {
+        pushes.iter().filter(|p| p.as_ref().is_some_and(f)).count()
+    };
+    let recovered = count(&|p| p.outcome == Outcome::Recovered);
+    let stalled = count(&|p| p.outcome == Outcome::Stalled);
+    let fell_small = count(&|p| p.outcome == Outcome::Fell && p.case.impulse.abs() <= 0.5);
     let no_gait = pushes.iter().filter(|p| p.is_none()).count();
-    out.push(check("pushes of +/-0.5 and 1.0 N s at 12 phases, Psi 0.1/0.3/0.45: at least 90 % back to alternation within 3 s", format!("{recovered} of {n} ({:.0} %){}", 100.0 * recovered as f64 / n as f64, if no_gait > 0 { format!("; {no_gait} without a settled gait") } else { String::new() }), recovered as f64 >= 0.9 * n as f64));
-    out.push(check(
-        "no stall after a push; no fall at 0.5 N s",
-        format!("{stalled} stalled, {fell_small} fell at 0.5 N s"),
-        stalled == 0 && fell_small == 0 && no_gait == 0,
-    ));
-    // Abrupt Psi steps.
-    let steps = psi_steps(params, None, &[0.05, 0.25, 0.45], 10.0, 10.0)?;
+    Ok([
+        check(
+            "pushes of +/-0.5 and 1.0 N s at 12 phases, Psi 0.1/0.3/0.45: at least 90 % back to alternation within 3 s",
+            format!(
+                "{recovered} of {n} ({:.0} %){}",
+                100.0 * recovered as f64 / n as f64,
+                if no_gait > 0 {
+                    format!("; {no_gait} without a settled gait")
+                } else {
+                    String::new()
+                }
+            ),
+            recovered as f64 >= 0.9 * n as f64,
+        ),
+        check(
+            "no stall after a push; no fall at 0.5 N s",
+            format!("{stalled} stalled, {fell_small} fell at 0.5 N s"),
+            stalled == 0 && fell_small == 0 && no_gait == 0,
+        ),
+    ])
+}
+
+/// Abrupt Psi steps.
+fn psi_step_check(params: &ParamSet) -> Result<Check> {
+    let steps = psi_steps(params, None, &ACROSS, 10.0, 10.0)?;
     let step_ok = |s: &rb::PsiStepResult| {
         !matches!(s.outcome, Outcome::Fell | Outcome::Stalled)
             && [s.lag_before, s.lag_after]
                 .iter()
                 .all(|l| l.is_some_and(|l| (l - 0.5).abs() <= 0.15))
     };
-    out.push(check(
+    let lag = |l: Option<f64>| l.map_or("-".into(), |l| format!("{l:.2}"));
+    Ok(check(
         "abrupt Psi steps between 0.05, 0.25, 0.45: no fall or stall, lag 0.5 +/- 0.15 in every segment",
-        steps.iter().map(|s| format!("{}->{}: {:?} lag {}->{}", s.from, s.to, s.outcome, s.lag_before.map_or("-".into(), |l| format!("{l:.2}")), s.lag_after.map_or("-".into(), |l| format!("{l:.2}")))).collect::<Vec<_>>().join("; "),
+        steps
+            .iter()
+            .map(|s| {
+                format!(
+                    "{}->{}: {:?} lag {}->{}",
+                    s.from,
+                    s.to,
+                    s.outcome,
+                    lag(s.lag_before),
+                    lag(s.lag_after)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("; "),
         steps.iter().all(step_ok),
-    ));
-    // The swing of the foot, over the steps each run made (none: it fails).
+    ))
+}
+
+/// The swing of the foot, over the steps each run made (none: it fails).
+fn swing_checks(study: &[&Report]) -> [Check; 2] {
     let stepped = study
         .iter()
         .all(|r| r.figures.legs.left.steps > 0 && r.figures.legs.right.steps > 0);
-    let delays: Vec<f64> = study
-        .iter()
-        .map(|r| r.figures.mean_of_legs(|s| s.lift_delay_s))
-        .collect();
-    let clear: Vec<f64> = study
-        .iter()
-        .map(|r| r.figures.mean_of_legs(|s| s.clearance_m))
-        .collect();
-    out.push(check(
-        "the toe leaves the ground within 30 ms of the switch to F (mean per Psi)",
-        listed(delays.iter().map(|&d| Some(d)), 1e3, 0) + " ms",
-        stepped && delays.iter().all(|d| *d <= 0.030),
-    ));
-    out.push(check(
-        "toe clearance at least 1.5 cm at the swing's peak (mean per Psi)",
-        listed(clear.iter().map(|&c| Some(c)), 1e2, 1) + " cm",
-        stepped && clear.iter().all(|c| *c >= 0.015),
-    ));
-    // Numerics and symmetry.
+    let per_psi = |f: fn(&felis_sim::StepFigures) -> f64| -> Vec<f64> {
+        study.iter().map(|r| r.figures.mean_of_legs(f)).collect()
+    };
+    let (delays, clear) = (per_psi(|s| s.lift_delay_s), per_psi(|s| s.clearance_m));
+    [
+        check(
+            "the toe leaves the ground within 30 ms of the switch to F (mean per Psi)",
+            listed(delays.iter().map(|&d| Some(d)), 1e3, 0) + " ms",
+            stepped && delays.iter().all(|d| *d <= 0.030),
+        ),
+        check(
+            "toe clearance at least 1.5 cm at the swing's peak (mean per Psi)",
+            listed(clear.iter().map(|&c| Some(c)), 1e2, 1) + " cm",
+            stepped && clear.iter().all(|c| *c >= 0.015),
+        ),
+    ]
+}
+
+/// Numerics and symmetry: half the time step, and the right leg first.
+fn numerics_checks(runs: &Runs) -> [Check; 2] {
     let mut worst_dt: f64 = 0.0;
     let mut worst_leg: f64 = 0.0;
-    for psi in [0.05, 0.25, 0.45] {
-        let base = find(psi, None, Leg::Left);
-        let d = find(psi, Some(dt / 2.0), Leg::Left)
+    for psi in ACROSS {
+        let base = runs.find(psi, None, Leg::Left);
+        let d = runs
+            .find(psi, Some(runs.dt / 2.0), Leg::Left)
             .figures
             .deviation(&base.figures);
         worst_dt = worst_dt.max(d.speed.max(d.period).max(d.duty));
-        let other = find(psi, None, Leg::Right);
+        let other = runs.find(psi, None, Leg::Right);
         let ok = ended(other).is_none() && felis_sim::study::alternating(other.figures.phase_lag);
         worst_leg = worst_leg.max(if ok { 0.0 } else { 1.0 });
     }
-    out.push(check(
-        "halving dt changes speed, period and duty by under 5 %",
-        format!("worst {:.1} %", 100.0 * worst_dt),
-        worst_dt < 0.05,
-    ));
-    out.push(check(
-        "the right leg first walks as well (no fall, lag 0.5 +/- 0.1)",
-        if worst_leg == 0.0 { "yes" } else { "no" },
-        worst_leg == 0.0,
-    ));
-    Ok(out)
+    [
+        check(
+            "halving dt changes speed, period and duty by under 5 %",
+            format!("worst {:.1} %", 100.0 * worst_dt),
+            worst_dt < 0.05,
+        ),
+        check(
+            "the right leg first walks as well (no fall, lag 0.5 +/- 0.1)",
+            if worst_leg == 0.0 { "yes" } else { "no" },
+            worst_leg == 0.0,
+        ),
+    ]
+}
+
+/// `felis accept`'s arguments.
+#[derive(clap::Args)]
+pub struct AcceptArgs {
+    #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
+    pub params: String,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `felis accept`: every check of the set; exit status 1 if any fails.
+pub fn main(a: AcceptArgs) -> Result<()> {
+    if !print_checks(&crate::catalog::load_params(&a.params)?, a.json)? {
+        std::process::exit(1);
+    }
+    Ok(())
 }
 
 /// Print the checks as a Markdown table, or JSON; exit status 1 if any fails.
-pub fn main(params: &ParamSet, as_json: bool) -> Result<bool> {
+pub fn print_checks(params: &ParamSet, as_json: bool) -> Result<bool> {
     let c = checks(params)?;
     let pass = c.iter().all(|c| c.pass);
     if as_json {

@@ -16,33 +16,6 @@ use serde_json::json;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// The shipped protocols, embedded so `felis` finds them from any folder.
-pub const EMBEDDED: [(&str, &str); 4] = [
-    ("fig9", include_str!("../../../experiments/fig9.json")),
-    ("sweep", include_str!("../../../experiments/sweep.json")),
-    ("perturb", include_str!("../../../experiments/perturb.json")),
-    (
-        "oscillator",
-        include_str!("../../../experiments/oscillator.json"),
-    ),
-];
-
-/// A protocol by embedded name or file path. Errors name the file and the field.
-pub fn load(name: &str) -> Result<Experiment> {
-    let (origin, text) = if let Some(text) = crate::catalog::file_text(name)? {
-        (name.to_string(), text)
-    } else {
-        let (_, text) = EMBEDDED.iter().find(|(n, _)| *n == name).ok_or_else(|| {
-            let names: Vec<_> = EMBEDDED.iter().map(|(n, _)| *n).collect();
-            anyhow::anyhow!(
-                "no experiment named `{name}` (embedded: {names:?}; or give a .json file)"
-            )
-        })?;
-        (format!("experiments/{name}.json"), text.to_string())
-    };
-    Experiment::from_json(&text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))
-}
-
 /// Rate of the traces the figures are drawn from (Hz of simulated time).
 pub const TRACE_HZ: f64 = 200.0;
 
@@ -821,7 +794,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
     ),
     (
         "spec-tuned-s1",
-        "tune/space.json",
+        "server/tune/space.json",
         &[
             "alternation",
             "speed",
@@ -833,7 +806,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
     ),
     (
         "spec-tuned-w1",
-        "tune/space-walk.json",
+        "server/tune/space-walk.json",
         &[
             "alternation",
             "speed",
@@ -846,7 +819,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
     ),
     (
         "physio-p1",
-        "tune/space-physio.json",
+        "server/tune/space-physio.json",
         &[
             "alternation",
             "speed",
@@ -857,7 +830,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
     ),
     (
         "physio-p3",
-        "tune/space-physio3.json, the objective of tune/space-physio2.json",
+        "server/tune/space-physio3.json, the objective of server/tune/space-physio2.json",
         &[
             "alternation",
             "speed",
@@ -876,7 +849,7 @@ fn search_objectives_text() -> String {
         .map(|(set, search, parts)| format!("`{set}` ({search}): {}", parts.join(", ")))
         .collect();
     format!(
-        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), and the toe's swing height for `physio-p3` (`swing_height`); no search of the `physio` sets weighs the study's trends or cat data. The searches that made no shipped set weigh the objective of tune/space-physio2.json too, `swing_height` included: the relaxation study's (tune/relax/*.json, docs/relaxation.md) and the fourth physiological search (tune/space-physio4.json, which also weighs `clearance` and `psi_steps` more); a set from any of them has its toe's swing height fitted.\n",
+        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), and the toe's swing height for `physio-p3` (`swing_height`); no search of the `physio` sets weighs the study's trends or cat data. The searches that made no shipped set weigh the objective of server/tune/space-physio2.json too, `swing_height` included: the relaxation study's (docs/relaxation/*.json, docs/relaxation.md) and the fourth physiological search (server/tune/space-physio4.json, which also weighs `clearance` and `psi_steps` more); a set from any of them has its toe's swing height fitted.\n",
         sets.join("; ")
     )
 }
@@ -944,48 +917,103 @@ fn in_study(sweep: &[Run]) -> Vec<&Run> {
         .collect()
 }
 
-pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Finding> {
-    let study = in_study(sweep);
-    let rep: Vec<&Report> = study.iter().map(|r| &r.report).collect();
-    let ok: Vec<&&Report> = rep.iter().filter(|r| !r.fallen).collect();
-    let mut out = Vec::new();
+/// The sweep's runs inside the study's Psi range and their figures, in Psi order: what the
+/// findings on the sweep read.
+struct StudySweep<'a> {
+    /// Every run inside the range, and those that did not fall.
+    rep: Vec<&'a Report>,
+    ok: Vec<&'a Report>,
+    /// Per run that did not fall, the mean of both legs.
+    speed: Vec<f64>,
+    stance: Vec<f64>,
+    swing: Vec<f64>,
+    period: Vec<f64>,
+    duty: Vec<f64>,
+    aep: Vec<f64>,
+    pep: Vec<f64>,
+}
 
-    // 1. Stable alternating stepping.
-    let lags: Vec<f64> = ok.iter().filter_map(|r| r.figures.phase_lag).collect();
+impl<'a> StudySweep<'a> {
+    fn new(sweep: &'a [Run]) -> Self {
+        let rep: Vec<&Report> = in_study(sweep).into_iter().map(|r| &r.report).collect();
+        let ok: Vec<&Report> = rep.iter().copied().filter(|r| !r.fallen).collect();
+        let f = |g: fn(&felis_sim::StepFigures) -> f64| ok.iter().map(|r| both(r, g)).collect();
+        Self {
+            speed: ok.iter().map(|r| r.figures.speed_m_s).collect(),
+            stance: f(|s| s.stance_s),
+            swing: f(|s| s.swing_s),
+            period: f(|s| s.period_s),
+            duty: f(|s| s.duty),
+            aep: f(|s| s.aep_m),
+            pep: f(|s| s.pep_m),
+            rep,
+            ok,
+        }
+    }
+
+    /// The speed at the slowest and the fastest Psi that did not fall.
+    fn speed_ends(&self) -> (f64, f64) {
+        (
+            self.speed.first().copied().unwrap_or(0.0),
+            self.speed.last().copied().unwrap_or(0.0),
+        )
+    }
+}
+
+/// The study's findings, one function each, against the report's runs.
+pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Finding> {
+    let s = StudySweep::new(sweep);
+    [
+        Some(alternation(&s)),
+        Some(speed_range(&s)),
+        saturation(sweep, &s),
+        speed_follows_psi(fig9),
+        Some(swing_constant(&s)),
+        Some(stance_period_duty_fall(&s)),
+        Some(aep_pep(&s)),
+        cat_stance(&s),
+        push_recovery(perturb),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// 1. Stable alternating stepping.
+fn alternation(s: &StudySweep) -> Finding {
+    let lags: Vec<f64> = s.ok.iter().filter_map(|r| r.figures.phase_lag).collect();
     let alternating = lags
         .iter()
         .filter(|l| study::alternating(Some(**l)))
         .count();
-    out.push(Finding {
+    Finding {
         bears_on: &["alternation"],
         finding: "stable alternating stepping, emergent (no inter-leg coupling)",
         felis: format!(
             "{} of {} runs over Psi {:.2}-{:.2} walked the whole {:.0} s without falling; phase lag {} (0.5 = alternation)",
-            ok.len(),
-            rep.len(),
+            s.ok.len(),
+            s.rep.len(),
             STUDY_PSI.0,
             STUDY_PSI.1,
-            rep.first().map_or(0.0, |r| r.duration_s),
+            s.rep.first().map_or(0.0, |r| r.duration_s),
             span(&lags, 2),
         ),
-        verdict: if ok.len() == rep.len() && alternating == rep.len() {
+        verdict: if s.ok.len() == s.rep.len() && alternating == s.rep.len() {
             Verdict::Reproduced
         } else if alternating > 0 {
             Verdict::Partly
         } else {
             Verdict::NotReproduced
         },
-    });
+    }
+}
 
-    // 2. Speed range and trend.
-    let v: Vec<f64> = ok.iter().map(|r| r.figures.speed_m_s).collect();
-    let rising = monotonic(&v, false, 0.0);
-    let (v0, v1) = (
-        v.first().copied().unwrap_or(0.0),
-        v.last().copied().unwrap_or(0.0),
-    );
+/// 2. Speed range and trend.
+fn speed_range(s: &StudySweep) -> Finding {
+    let rising = monotonic(&s.speed, false, 0.0);
+    let (v0, v1) = s.speed_ends();
     let in_range = (v0 - STUDY_SPEED.0).abs() <= 0.05 && (v1 - STUDY_SPEED.1).abs() <= 0.08;
-    out.push(Finding {
+    Finding {
         bears_on: &["speed", "monotonic"],
         finding: "Psi 0.05-0.45 gives about 0.15-0.80 m/s, rising with Psi",
         felis: format!(
@@ -1002,110 +1030,109 @@ pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Find
             (true, false) => Verdict::Partly,
             _ => Verdict::NotReproduced,
         },
-    });
+    }
+}
 
-    // 3. Saturation above 0.45.
+/// 3. Saturation above 0.45 (when the sweep goes beyond the study's range).
+fn saturation(sweep: &[Run], s: &StudySweep) -> Option<Finding> {
     let beyond: Vec<&Report> = sweep
         .iter()
         .map(|r| &r.report)
         .filter(|r| r.psi > STUDY_PSI.1 + 1e-9)
         .collect();
-    if !beyond.is_empty() {
-        let mean_gain = (v1 - v0) / (STUDY_PSI.1 - STUDY_PSI.0);
-        let fell: Vec<String> = beyond
-            .iter()
-            .filter(|r| r.fallen)
-            .map(|r| format!("{:.2}", r.psi))
-            .collect();
-        let walked: Vec<&&Report> = beyond.iter().filter(|r| !r.fallen).collect();
-        let gains: Vec<f64> = walked
-            .iter()
-            .map(|r| (r.figures.speed_m_s - v1) / (r.psi - STUDY_PSI.1))
-            .collect();
-        let saturates = !gains.is_empty() && gains.iter().all(|g| *g < 0.5 * mean_gain);
-        out.push(Finding {
-            bears_on: &[],
-            finding: "above Psi 0.45 the speed saturates slightly above 0.8 m/s",
-            felis: format!(
-                "{}{}; mean gain over the study's range {mean_gain:.2} m/s per unit Psi",
-                walked
-                    .iter()
-                    .map(|r| {
-                        let lag = r.figures.phase_lag.unwrap_or(f64::NAN);
-                        let gait = if study::alternating(Some(lag)) {
-                            "alternating"
-                        } else {
-                            "not alternating"
-                        };
-                        format!(
-                            "Psi {:.2}: {:.2} m/s (phase lag {lag:.2}, {gait})",
-                            r.psi, r.figures.speed_m_s
-                        )
-                    })
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                if fell.is_empty() {
-                    String::new()
-                } else {
-                    format!("; fell at Psi {}", fell.join(", "))
-                },
-            ),
-            verdict: if saturates && fell.is_empty() && v1 > 0.75 {
-                Verdict::Reproduced
-            } else if saturates {
-                Verdict::Partly
-            } else {
-                Verdict::NotReproduced
-            },
-        });
+    if beyond.is_empty() {
+        return None;
     }
-
-    // 4. Fig. 9: speed follows Psi up and down.
-    if let Some(seg) = &fig9.report.segments {
-        let follows = seg.windows(2).all(|w| {
-            let (dpsi, dv) = (
-                w[1].psi - w[0].psi,
-                w[1].figures.speed_m_s - w[0].figures.speed_m_s,
-            );
-            dpsi * dv > 0.0
-        });
-        out.push(Finding {
-            bears_on: &["speed", "monotonic"],
-            finding: "raising or lowering Psi during a run raises or lowers the speed (Fig. 9)",
-            felis: format!(
-                "{}{}",
-                seg.iter()
-                    .map(|s| format!("Psi {:.2}: {:.2} m/s", s.psi, s.figures.speed_m_s))
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                fig9.report
-                    .fall_time_s
-                    .map_or(String::new(), |t| format!("; fell at {t:.1} s"))
-            ),
-            verdict: if follows && !fig9.report.fallen {
-                Verdict::Reproduced
+    let (v0, v1) = s.speed_ends();
+    let mean_gain = (v1 - v0) / (STUDY_PSI.1 - STUDY_PSI.0);
+    let fell: Vec<String> = beyond
+        .iter()
+        .filter(|r| r.fallen)
+        .map(|r| format!("{:.2}", r.psi))
+        .collect();
+    let walked: Vec<&&Report> = beyond.iter().filter(|r| !r.fallen).collect();
+    let gains: Vec<f64> = walked
+        .iter()
+        .map(|r| (r.figures.speed_m_s - v1) / (r.psi - STUDY_PSI.1))
+        .collect();
+    let saturates = !gains.is_empty() && gains.iter().all(|g| *g < 0.5 * mean_gain);
+    Some(Finding {
+        bears_on: &[],
+        finding: "above Psi 0.45 the speed saturates slightly above 0.8 m/s",
+        felis: format!(
+            "{}{}; mean gain over the study's range {mean_gain:.2} m/s per unit Psi",
+            walked
+                .iter()
+                .map(|r| {
+                    let lag = r.figures.phase_lag.unwrap_or(f64::NAN);
+                    let gait = if study::alternating(Some(lag)) {
+                        "alternating"
+                    } else {
+                        "not alternating"
+                    };
+                    format!(
+                        "Psi {:.2}: {:.2} m/s (phase lag {lag:.2}, {gait})",
+                        r.psi, r.figures.speed_m_s
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join(", "),
+            if fell.is_empty() {
+                String::new()
             } else {
-                Verdict::NotReproduced
+                format!("; fell at Psi {}", fell.join(", "))
             },
-        });
-    }
+        ),
+        verdict: if saturates && fell.is_empty() && v1 > 0.75 {
+            Verdict::Reproduced
+        } else if saturates {
+            Verdict::Partly
+        } else {
+            Verdict::NotReproduced
+        },
+    })
+}
 
-    // 5-6. Phase durations with speed.
-    let f =
-        |g: fn(&felis_sim::StepFigures) -> f64| ok.iter().map(|r| both(r, g)).collect::<Vec<f64>>();
-    let (stance, swing, period, duty) = (
-        f(|s| s.stance_s),
-        f(|s| s.swing_s),
-        f(|s| s.period_s),
-        f(|s| s.duty),
-    );
-    let (ds, dw) = (rel_change(&stance), rel_change(&swing));
-    out.push(Finding {
+/// 4. Fig. 9: speed follows Psi up and down.
+fn speed_follows_psi(fig9: &Run) -> Option<Finding> {
+    let seg = fig9.report.segments.as_ref()?;
+    let follows = seg.windows(2).all(|w| {
+        let (dpsi, dv) = (
+            w[1].psi - w[0].psi,
+            w[1].figures.speed_m_s - w[0].figures.speed_m_s,
+        );
+        dpsi * dv > 0.0
+    });
+    Some(Finding {
+        bears_on: &["speed", "monotonic"],
+        finding: "raising or lowering Psi during a run raises or lowers the speed (Fig. 9)",
+        felis: format!(
+            "{}{}",
+            seg.iter()
+                .map(|s| format!("Psi {:.2}: {:.2} m/s", s.psi, s.figures.speed_m_s))
+                .collect::<Vec<_>>()
+                .join(", "),
+            fig9.report
+                .fall_time_s
+                .map_or(String::new(), |t| format!("; fell at {t:.1} s"))
+        ),
+        verdict: if follows && !fig9.report.fallen {
+            Verdict::Reproduced
+        } else {
+            Verdict::NotReproduced
+        },
+    })
+}
+
+/// 5. Swing about constant while stance changes.
+fn swing_constant(s: &StudySweep) -> Finding {
+    let (ds, dw) = (rel_change(&s.stance), rel_change(&s.swing));
+    Finding {
         bears_on: &["swing_floor", "cat"],
         finding: "swing duration about constant with speed",
         felis: format!(
             "swing {} s ({:+.0}%) while stance changes {:+.0}%",
-            span(&swing, 3),
+            span(&s.swing, 3),
             100.0 * dw,
             100.0 * ds
         ),
@@ -1116,18 +1143,22 @@ pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Find
         } else {
             Verdict::NotReproduced
         },
-    });
+    }
+}
+
+/// 6. Stance, period and duty fall as speed rises (Figs. 12-13).
+fn stance_period_duty_fall(s: &StudySweep) -> Finding {
     let falls = |v: &[f64]| monotonic(v, true, 0.002) && rel_change(v) < 0.0;
-    out.push(Finding {
+    Finding {
         bears_on: &["cat", "short_period"],
         finding: "stance duration, step period and duty ratio fall as speed rises (Figs. 12-13)",
         felis: format!(
             "stance {} s, period {} s, duty {}",
-            span(&stance, 3),
-            span(&period, 3),
-            span(&duty, 2)
+            span(&s.stance, 3),
+            span(&s.period, 3),
+            span(&s.duty, 2)
         ),
-        verdict: match [falls(&stance), falls(&period), falls(&duty)]
+        verdict: match [falls(&s.stance), falls(&s.period), falls(&s.duty)]
             .iter()
             .filter(|b| **b)
             .count()
@@ -1136,20 +1167,22 @@ pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Find
             0 => Verdict::NotReproduced,
             _ => Verdict::Partly,
         },
-    });
+    }
+}
 
-    // 7. AEP and PEP.
-    let (aep, pep) = (f(|s| s.aep_m), f(|s| s.pep_m));
+/// 7. AEP about constant, PEP moving back (Fig. 14).
+fn aep_pep(s: &StudySweep) -> Finding {
     let shift = |v: &[f64]| v.last().copied().unwrap_or(0.0) - v.first().copied().unwrap_or(0.0);
-    let (da, dp) = (shift(&aep), shift(&pep));
-    out.push(Finding {
+    let cm = |v: &[f64]| v.iter().map(|x| 100.0 * x).collect::<Vec<_>>();
+    let (da, dp) = (shift(&s.aep), shift(&s.pep));
+    Finding {
         bears_on: &["aep_floor", "cat"],
         finding: "AEP about constant; PEP moves backwards as speed rises, so the support length grows (Fig. 14)",
         felis: format!(
             "AEP {} cm ({:+.1} cm), PEP {} cm ({:+.1} cm)",
-            span(&aep.iter().map(|x| 100.0 * x).collect::<Vec<_>>(), 1),
+            span(&cm(&s.aep), 1),
             100.0 * da,
-            span(&pep.iter().map(|x| 100.0 * x).collect::<Vec<_>>(), 1),
+            span(&cm(&s.pep), 1),
             100.0 * dp
         ),
         verdict: if dp < 0.0 && da.abs() <= 0.3 * dp.abs() {
@@ -1159,60 +1192,61 @@ pub fn findings(sweep: &[Run], fig9: &Run, perturb: &[PushResponse]) -> Vec<Find
         } else {
             Verdict::NotReproduced
         },
-    });
+    }
+}
 
-    // 8. Against cats.
-    if let (Some(&t), Some(&st)) = (period.first(), stance.first()) {
-        let cat_st = cat::stance(t);
-        out.push(Finding {
-            bears_on: &["cat", "short_period"],
+/// 8. Against cats: the study's stance was shorter than the cats' at low speed.
+fn cat_stance(s: &StudySweep) -> Option<Finding> {
+    let (&t, &st) = (s.period.first()?, s.stance.first()?);
+    let (t_fast, st_fast) = (*s.period.last()?, *s.stance.last()?);
+    let cat_st = cat::stance(t);
+    Some(Finding {
+        bears_on: &["cat", "short_period"],
         finding: "known discrepancy: the simulated stance is shorter than in real cats at low speed",
-            felis: format!(
-                "at the slowest gait (T = {t:.2} s) stance {st:.3} s vs cat {cat_st:.3} s ({:+.0}%); at the fastest (T = {:.2} s) {:.3} s vs {:.3} s{}",
-                100.0 * (st - cat_st) / cat_st,
-                period.last().unwrap_or(&t),
-                stance.last().unwrap_or(&st),
-                cat::stance(*period.last().unwrap_or(&t)),
-                if t < cat::T_RANGE.0 { " (cat fit extrapolated: Felis cycles are shorter than 0.57 s)" } else { "" }
-            ),
-            verdict: if st < cat_st { Verdict::Reproduced } else { Verdict::NotReproduced },
-        });
-    }
+        felis: format!(
+            "at the slowest gait (T = {t:.2} s) stance {st:.3} s vs cat {cat_st:.3} s ({:+.0}%); at the fastest (T = {t_fast:.2} s) {st_fast:.3} s vs {:.3} s{}",
+            100.0 * (st - cat_st) / cat_st,
+            cat::stance(t_fast),
+            if t < cat::T_RANGE.0 { " (cat fit extrapolated: Felis cycles are shorter than 0.57 s)" } else { "" }
+        ),
+        verdict: if st < cat_st { Verdict::Reproduced } else { Verdict::NotReproduced },
+    })
+}
 
-    // 9. Perturbations (not a finding of the study; robustness).
-    if !perturb.is_empty() {
-        let all_recover = perturb.iter().all(|p| !p.fallen && p.recovery_s.is_some());
-        out.push(Finding {
-            bears_on: &["robustness"],
-            finding:
-                "(beyond the study) a push on the pelvis during steady walking: the gait recovers",
-            felis: perturb
-                .iter()
-                .map(|p| {
-                    format!(
-                        "{} at {:.0} s: speed {:.2} m/s before, {:.2}-{:.2} after, {}",
-                        p.push,
-                        p.t_s,
-                        p.speed_before_m_s,
-                        p.speed_after_min_m_s,
-                        p.speed_after_max_m_s,
-                        match (p.fallen, p.recovery_s) {
-                            (true, _) => "fell".to_string(),
-                            (_, Some(r)) => format!("back within 5% after {r:.1} s"),
-                            (_, None) => "not back within 5% before the next push".to_string(),
-                        }
-                    )
-                })
-                .collect::<Vec<_>>()
-                .join("; "),
-            verdict: if all_recover {
-                Verdict::Reproduced
-            } else {
-                Verdict::NotReproduced
-            },
-        });
+/// 9. Pushes during steady walking (not a finding of the study; robustness).
+fn push_recovery(perturb: &[PushResponse]) -> Option<Finding> {
+    if perturb.is_empty() {
+        return None;
     }
-    out
+    let all_recover = perturb.iter().all(|p| !p.fallen && p.recovery_s.is_some());
+    Some(Finding {
+        bears_on: &["robustness"],
+        finding: "(beyond the study) a push on the pelvis during steady walking: the gait recovers",
+        felis: perturb
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} at {:.0} s: speed {:.2} m/s before, {:.2}-{:.2} after, {}",
+                    p.push,
+                    p.t_s,
+                    p.speed_before_m_s,
+                    p.speed_after_min_m_s,
+                    p.speed_after_max_m_s,
+                    match (p.fallen, p.recovery_s) {
+                        (true, _) => "fell".to_string(),
+                        (_, Some(r)) => format!("back within 5% after {r:.1} s"),
+                        (_, None) => "not back within 5% before the next push".to_string(),
+                    }
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("; "),
+        verdict: if all_recover {
+            Verdict::Reproduced
+        } else {
+            Verdict::NotReproduced
+        },
+    })
 }
 
 fn span(v: &[f64], digits: usize) -> String {
@@ -1239,7 +1273,7 @@ pub fn compute(quiet: bool, params: Option<ParamsSource>) -> Result<Results> {
     let exps: Vec<Experiment> = ["sweep", "fig9", "perturb", "oscillator"]
         .iter()
         .map(|n| {
-            let mut e = load(n)?;
+            let mut e = crate::catalog::load_experiment(n)?;
             let default = ParamsSource::Named(felis_sim::params::DEFAULT_SET.into());
             if let Some(p) = params.as_ref().filter(|_| e.params == default) {
                 e.params = p.clone();
@@ -1363,6 +1397,24 @@ fn markdown(
     provenance: &crate::output::provenance::Provenance,
 ) -> String {
     let mut m = String::new();
+    md_comparison(&mut m, r, found, provenance);
+    md_sweep(&mut m, r);
+    md_mechanics(&mut m, &r.sweep.1);
+    let _ = writeln!(m, "\n![Fig. 11](fig11_psi_speed.png)\n![Fig. 12](fig12_stance_swing.png)\n![Fig. 13](fig13_period_duty.png)\n![Fig. 14](fig14_aep_pep.png)\n");
+    md_fig9(&mut m, r);
+    let _ = writeln!(m, "## Figs. 4 and 10: one cycle\n\nFig. 4 shows the left leg's 14 NPG neurons over one NPG cycle at Psi 0.25 (the first E onset after 10 s); Fig. 10 one step (touch-down to touch-down, the first after 10 s) at the sweep runs closest to the study's 0.2 and 0.6 m/s.\n\n![Fig. 4](fig04_npg.png)\n![Fig. 10](fig10_stick.png)\n");
+    md_perturbation(&mut m, r, pushes);
+    md_oscillator(&mut m, r, osc);
+    m
+}
+
+/// The header, the provenance and the table of findings with their basis.
+fn md_comparison(
+    m: &mut String,
+    r: &Results,
+    found: &[Finding],
+    provenance: &crate::output::provenance::Provenance,
+) {
     let sweep = &r.sweep.1;
     let _ = writeln!(m, "# Felis results: the study's experiments\n");
     let _ = writeln!(
@@ -1380,7 +1432,7 @@ fn markdown(
     );
     let _ = writeln!(
         m,
-        "Generated by `felis report` from `experiments/*.json` with the `{}` parameter set; do not edit by hand. Figures are means over the steps after each protocol's warm-up, averaged over both legs; the JSON has every leg's figures. Cat reference: Halbertsma (1983), swing = 0.168 + 0.0938 T, stance = -0.168 + 0.9062 T (s), fitted over T in [0.57, 1.91] s.\n",
+        "Generated by `felis report` from `sim/experiments/*.json` with the `{}` parameter set; do not edit by hand. Figures are means over the steps after each protocol's warm-up, averaged over both legs; the JSON has every leg's figures. Cat reference: Halbertsma (1983), swing = 0.168 + 0.0938 T, stance = -0.168 + 0.9062 T (s), fitted over T in [0.57, 1.91] s.\n",
         r.sweep.0.params
     );
     let _ = writeln!(m, "## Comparison with the study (spec section 6)\n");
@@ -1399,6 +1451,11 @@ fn markdown(
         );
     }
     let _ = writeln!(m, "\n{}", search_objectives_text());
+}
+
+/// The sweep's gait table beside the cat fits.
+fn md_sweep(m: &mut String, r: &Results) {
+    let sweep = &r.sweep.1;
     let _ = writeln!(m, "## Sweep (Figs. 11-14)\n\n{}\n", r.sweep.0.description);
     let _ = writeln!(
         m,
@@ -1428,6 +1485,10 @@ fn markdown(
             opt(x.fall_time_s, 1),
         );
     }
+}
+
+/// Joint-limit shares, peak forces and the swing's lift-off and clearance per Psi.
+fn md_mechanics(m: &mut String, sweep: &[Run]) {
     let _ = writeln!(
         m,
         "\nMechanics over the same window (`mechanics` in the JSON): the joint-limit torque impulse as a share of the muscle torque impulse, per joint, and the largest force / fmax with its muscle. A stance leg that stands on its joint stop, rather than on its muscles, shows here. The swing: lift-off after the NPG's switch to F, and the toe's highest point above the ground in the swing (means over both legs' steps).\n\n| Psi | hip limit share | knee limit share | ankle limit share | peak force / fmax | lift-off after F onset (ms) | toe clearance (cm) |\n|---|---|---|---|---|---|---|"
@@ -1453,7 +1514,10 @@ fn markdown(
             1e2 * swing(|s| s.clearance_m),
         );
     }
-    let _ = writeln!(m, "\n![Fig. 11](fig11_psi_speed.png)\n![Fig. 12](fig12_stance_swing.png)\n![Fig. 13](fig13_period_duty.png)\n![Fig. 14](fig14_aep_pep.png)\n");
+}
+
+/// Fig. 9's segments.
+fn md_fig9(m: &mut String, r: &Results) {
     let _ = writeln!(m, "## Fig. 9\n\n{}\n", r.fig9.0.description);
     let _ = writeln!(m, "| segment (s) | Psi | speed (m/s) | phase lag | period L (s) | duty L |\n|---|---|---|---|---|---|");
     for s in r.fig9.1.report.segments.iter().flatten() {
@@ -1472,7 +1536,10 @@ fn markdown(
         );
     }
     let _ = writeln!(m, "\n![Fig. 9](fig09_speed_psi.png)\n");
-    let _ = writeln!(m, "## Figs. 4 and 10: one cycle\n\nFig. 4 shows the left leg's 14 NPG neurons over one NPG cycle at Psi 0.25 (the first E onset after 10 s); Fig. 10 one step (touch-down to touch-down, the first after 10 s) at the sweep runs closest to the study's 0.2 and 0.6 m/s.\n\n![Fig. 4](fig04_npg.png)\n![Fig. 10](fig10_stick.png)\n");
+}
+
+/// The pushes of the perturbation protocol.
+fn md_perturbation(m: &mut String, r: &Results, pushes: &[PushResponse]) {
     let _ = writeln!(m, "## Perturbation\n\n{}\n", r.perturb.0.description);
     let _ = writeln!(m, "| push | at (s) | speed before (m/s) | 1 s mean speed in the 3 s after (m/s) | back within 5% after (s) | phase lag 2-8 s after | fell |\n|---|---|---|---|---|---|---|");
     for p in pushes {
@@ -1492,6 +1559,10 @@ fn markdown(
         );
     }
     let _ = writeln!(m, "\n![perturbation](perturb_speed.png)\n");
+}
+
+/// The oscillator-type NPG's rhythm and its verdict.
+fn md_oscillator(m: &mut String, r: &Results, osc: &OscillatorResult) {
     let _ = writeln!(
         m,
         "## Oscillator-type NPG\n\n{}\n",
@@ -1525,7 +1596,44 @@ fn markdown(
             "no sustained rhythm without sensory feedback."
         }
     );
-    m
+}
+
+/// `felis report`'s arguments.
+#[derive(clap::Args)]
+pub struct ReportArgs {
+    /// Output folder.
+    #[arg(long, default_value = "docs/results")]
+    pub out: std::path::PathBuf,
+    /// Parameter set (name or file) for the experiments that use the default set
+    /// (sweep, fig9, perturb); the oscillator experiment keeps its own.
+    #[arg(long)]
+    pub params: Option<String>,
+    /// Overrides of that set (as `felis run --set`).
+    #[command(flatten)]
+    pub set: crate::catalog::SetArgs,
+}
+
+/// `felis report`: the shipped experiments with the set (and overrides) asked for,
+/// written to `--out`.
+pub fn main(a: ReportArgs) -> Result<()> {
+    let ReportArgs { out, params, set } = a;
+    let params = match (params, set.set.is_empty()) {
+        (None, true) => None,
+        (Some(name), true) => Some(experiment::ParamsSource::Named(name)),
+        (name, false) => {
+            let base = name.as_deref().unwrap_or(felis_sim::params::DEFAULT_SET);
+            let set = set.apply(crate::catalog::load_params(base)?)?;
+            Some(experiment::ParamsSource::Inline(Box::new(set)))
+        }
+    };
+    let results = compute(false, params)?;
+    let provenance = crate::output::provenance::Provenance::of(
+        &crate::catalog::experiment_params(&results.sweep.0.params)?,
+        &set.set,
+    );
+    write(&results, &out, &provenance)?;
+    eprintln!("felis: wrote {}", out.display());
+    Ok(())
 }
 
 #[cfg(test)]
@@ -1658,29 +1766,6 @@ mod tests {
             .unwrap();
         assert_eq!(speed.verdict, Verdict::NotReproduced);
         assert!(speed.felis.contains("not monotonic"));
-    }
-
-    #[test]
-    fn a_bad_protocol_file_names_the_file_and_the_field() {
-        let dir = std::env::temp_dir().join(format!("felis-proto-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("bad.json");
-        std::fs::write(
-            &path,
-            r#"{"name": "bad", "version": 1, "description": "d", "duration_s": 10, "psi_schedule": [[0, 0.2], [1, 7]]}"#,
-        )
-        .unwrap();
-        let e = load(path.to_str().unwrap()).unwrap_err().to_string();
-        assert!(
-            e.contains("bad.json") && e.contains("psi_schedule[1]"),
-            "{e}"
-        );
-        let e = load("nonesuch").unwrap_err().to_string();
-        assert!(e.contains("nonesuch") && e.contains("fig9"), "{e}");
-        for (name, _) in EMBEDDED {
-            assert_eq!(load(name).unwrap().name, name);
-        }
-        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

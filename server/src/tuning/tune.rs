@@ -1,6 +1,6 @@
 //! `felis tune`: automatic parameter tuning with CMA-ES ([`crate::tuning::cmaes`]).
 //!
-//! A *space file* (`tune/space.json`) names the free parameters by their dotted path in a
+//! A *space file* (`server/tune/space.json`) names the free parameters by their dotted path in a
 //! base set, with bounds, and optionally the objective's settings. The search runs in
 //! normalised coordinates: each free value is a coordinate in [0, 1] mapped linearly or
 //! logarithmically onto [lo, hi]. Candidates are clamped into the box before they are
@@ -20,11 +20,11 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// The default space, shipped as `tune/space.json` and embedded so `felis tune` works
+/// The default space, shipped as `server/tune/space.json` and embedded so `felis tune` works
 /// from any folder.
 pub const DEFAULT_SPACE: (&str, &str) = (
-    "tune/space-physio2.json",
-    include_str!("../../../tune/space-physio2.json"),
+    "server/tune/space-physio2.json",
+    include_str!("../../tune/space-physio2.json"),
 );
 
 // ----- The space file ----------------------------------------------------------------
@@ -136,9 +136,59 @@ pub struct Space {
     pub free: Vec<Free>,
 }
 
+/// A free value's own rules: not a value of the paper unless allowed, `lo < hi` (and
+/// `lo > 0` on a log scale), inside the physiological range when the space keeps it, and
+/// the start value inside its bounds. An error names the entry's field.
+fn check_free(
+    e: &FreeEntry,
+    start: &P,
+    bounds: &felis_sim::bounds::Bounds,
+    physiological: bool,
+) -> Result<(), (&'static str, String)> {
+    if start.source == Source::Paper && !e.allow_paper {
+        return Err((
+            "path",
+            format!(
+                "{} is a value of the paper; add \"allow_paper\": true to free it",
+                e.path
+            ),
+        ));
+    }
+    if !(e.lo.is_finite() && e.hi.is_finite() && e.lo < e.hi) {
+        return Err((
+            "lo",
+            format!("bounds must satisfy lo < hi, got [{}, {}]", e.lo, e.hi),
+        ));
+    }
+    if e.scale == Scale::Log && e.lo <= 0.0 {
+        return Err(("lo", "a log scale needs lo > 0".into()));
+    }
+    if let Some(r) = bounds.range(&e.path).filter(|_| physiological) {
+        if !(r.contains(e.lo) && r.contains(e.hi)) {
+            return Err((
+                "lo",
+                format!(
+                    "[{}, {}] leaves the physiological range [{}, {}] of {} ({}); narrow it, or set \"physiological\": false to search outside the bounds",
+                    e.lo, e.hi, r.lo, r.hi, e.path, r.reference
+                ),
+            ));
+        }
+    }
+    if !(e.lo..=e.hi).contains(&start.value) {
+        return Err((
+            "lo",
+            format!(
+                "the start value {} of {} is outside [{}, {}]",
+                start.value, e.path, e.lo, e.hi
+            ),
+        ));
+    }
+    Ok(())
+}
+
 impl Space {
     /// Parse and check a space file; errors name the file and the entry
-    /// (`tune/space.json: free[3].path: unknown parameter body.muscles.XX.fmax`).
+    /// (`server/tune/space.json: free[3].path: unknown parameter body.muscles.XX.fmax`).
     pub fn from_json(origin: &str, text: &str) -> Result<Self> {
         let fail = |path: String, msg: String| anyhow::anyhow!("{origin}: {path}: {msg}");
         let f: SpaceFile = parse_json(text).map_err(|e| {
@@ -172,44 +222,8 @@ impl Space {
             if free.iter().any(|q| q.entry.path == e.path) {
                 return Err(fail(at("path"), format!("{} is listed twice", e.path)));
             }
-            if start.source == Source::Paper && !e.allow_paper {
-                return Err(fail(
-                    at("path"),
-                    format!(
-                        "{} is a value of the paper; add \"allow_paper\": true to free it",
-                        e.path
-                    ),
-                ));
-            }
-            if !(e.lo.is_finite() && e.hi.is_finite() && e.lo < e.hi) {
-                return Err(fail(
-                    at("lo"),
-                    format!("bounds must satisfy lo < hi, got [{}, {}]", e.lo, e.hi),
-                ));
-            }
-            if e.scale == Scale::Log && e.lo <= 0.0 {
-                return Err(fail(at("lo"), "a log scale needs lo > 0".into()));
-            }
-            if let Some(r) = bounds.range(&e.path).filter(|_| f.physiological) {
-                if !(r.contains(e.lo) && r.contains(e.hi)) {
-                    return Err(fail(
-                        at("lo"),
-                        format!(
-                            "[{}, {}] leaves the physiological range [{}, {}] of {} ({}); narrow it, or set \"physiological\": false to search outside the bounds",
-                            e.lo, e.hi, r.lo, r.hi, e.path, r.reference
-                        ),
-                    ));
-                }
-            }
-            if !(e.lo..=e.hi).contains(&start.value) {
-                return Err(fail(
-                    at("lo"),
-                    format!(
-                        "the start value {} of {} is outside [{}, {}]",
-                        start.value, e.path, e.lo, e.hi
-                    ),
-                ));
-            }
+            check_free(&e, start, &bounds, f.physiological)
+                .map_err(|(field, m)| fail(at(field), m))?;
             free.push(Free {
                 entry: e,
                 start: start.clone(),
@@ -1127,39 +1141,14 @@ pub fn run(a: &Args) -> Result<()> {
         .file_stem()
         .and_then(|s| s.to_str())
         .filter(|s| !s.is_empty())
-        .context("--out must name a file, e.g. params/NAME.json")?
+        .context("--out must name a file, e.g. docs/searches/NAME.json")?
         .to_string();
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let ck_path = checkpoint_path(&a.out);
     let t0 = std::time::Instant::now();
-    let mut ck = if a.resume {
-        let ck = Checkpoint::read(&ck_path, &space, a.seed)?;
-        eprintln!(
-            "felis tune: resuming {} at generation {} ({} evaluations)",
-            ck_path.display(),
-            ck.es.generation,
-            ck.evaluations
-        );
-        ck
-    } else {
-        if ck_path.exists() {
-            eprintln!(
-                "felis tune: starting afresh over {} (--resume continues it)",
-                ck_path.display()
-            );
-        }
-        let start = evaluate(&space.base, &space.objective)?;
-        eprintln!(
-            "felis tune: start {:.2} ({})",
-            start.parts.total,
-            start.parts.short()
-        );
-        let ck = Checkpoint::new(&space, a.seed, start);
-        ck.write(&ck_path)?;
-        ck
-    };
+    let mut ck = start_checkpoint(a, &space, &ck_path)?;
     let lambda = ck.es.lambda;
     eprintln!(
         "felis tune: {} free values, population {lambda}, {} generations in a budget of {}",
@@ -1167,28 +1156,7 @@ pub fn run(a: &Args) -> Result<()> {
         a.budget / lambda,
         a.budget
     );
-    let bar = if a.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(a.budget as u64)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} evaluations ({eta} left) {msg}",
-        )
-        .expect("valid template"),
-    );
-    bar.set_position(ck.evaluations as u64);
-    let message = |ck: &Checkpoint| {
-        let parts = ck
-            .best
-            .evaluation
-            .as_ref()
-            .map(|e| e.parts.short())
-            .unwrap_or_default();
-        format!("gen {} best {:.2} ({parts})", ck.es.generation, ck.best.f)
-    };
-    bar.set_message(message(&ck));
+    let bar = progress_bar(a, &ck);
     // The work folder of a cluster search: beside the output, like its checkpoint.
     let cluster = slurm::Slurm::of(&a.executor, &a.out.with_extension("slurm"))?;
     let space_file = match &a.space {
@@ -1209,15 +1177,75 @@ pub fn run(a: &Args) -> Result<()> {
         },
         |ck| {
             bar.set_position(ck.evaluations as u64);
-            bar.set_message(message(ck));
+            bar.set_message(progress(ck));
             if a.quiet {
-                eprintln!("{}", message(ck));
+                eprintln!("{}", progress(ck));
             }
             ck.write(&ck_path)
         },
     )?;
     bar.finish_and_clear();
     finish(&space, &ck, a, &name, t0.elapsed().as_secs_f64())
+}
+
+/// The search's state: the checkpoint read back with `--resume`, or a new one from the
+/// base set's evaluation (written at once).
+fn start_checkpoint(a: &Args, space: &Space, ck_path: &Path) -> Result<Checkpoint> {
+    if a.resume {
+        let ck = Checkpoint::read(ck_path, space, a.seed)?;
+        eprintln!(
+            "felis tune: resuming {} at generation {} ({} evaluations)",
+            ck_path.display(),
+            ck.es.generation,
+            ck.evaluations
+        );
+        Ok(ck)
+    } else {
+        if ck_path.exists() {
+            eprintln!(
+                "felis tune: starting afresh over {} (--resume continues it)",
+                ck_path.display()
+            );
+        }
+        let start = evaluate(&space.base, &space.objective)?;
+        eprintln!(
+            "felis tune: start {:.2} ({})",
+            start.parts.total,
+            start.parts.short()
+        );
+        let ck = Checkpoint::new(space, a.seed, start);
+        ck.write(ck_path)?;
+        Ok(ck)
+    }
+}
+
+/// One line of progress: the generation and the best objective with its parts.
+fn progress(ck: &Checkpoint) -> String {
+    let parts = ck
+        .best
+        .evaluation
+        .as_ref()
+        .map(|e| e.parts.short())
+        .unwrap_or_default();
+    format!("gen {} best {:.2} ({parts})", ck.es.generation, ck.best.f)
+}
+
+/// The progress bar over the budget (hidden with `--quiet`), at the checkpoint's count.
+fn progress_bar(a: &Args, ck: &Checkpoint) -> indicatif::ProgressBar {
+    let bar = if a.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(a.budget as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} evaluations ({eta} left) {msg}",
+        )
+        .expect("valid template"),
+    );
+    bar.set_position(ck.evaluations as u64);
+    bar.set_message(progress(ck));
+    bar
 }
 
 /// Write the tuned set (an overlay on the space's base) and its report.
@@ -1395,27 +1423,7 @@ impl TuneReport {
             );
         }
         for (label, e) in [("before", &self.before), ("after", &self.after)] {
-            let _ = writeln!(
-                s,
-                "\n## Runs {label}\n\n| Psi | target m/s | speed m/s | fallen at s | steps | phase lag | swing s | stance s | period s | AEP cm | clearance |\n|---|---|---|---|---|---|---|---|---|---|---|"
-            );
-            for r in &e.runs {
-                let _ = writeln!(
-                    s,
-                    "| {:.2} | {:.3} | {:.3} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {:.2} |",
-                    r.psi,
-                    Objective::target_speed(r.psi),
-                    r.speed_m_s,
-                    if r.fallen { format!("{:.2}", r.t_end_s) } else { "-".into() },
-                    r.steps,
-                    r.phase_lag.map_or("-".into(), |l| format!("{l:.2}")),
-                    r.swing_s,
-                    r.stance_s,
-                    r.period_s,
-                    100.0 * r.aep_m,
-                    r.clearance
-                );
-            }
+            runs_table(&mut s, label, e);
         }
         let _ = writeln!(
             s,
@@ -1451,6 +1459,84 @@ impl TuneReport {
     }
 }
 
+/// The report's table of an evaluation's runs.
+fn runs_table(s: &mut String, label: &str, e: &Evaluation) {
+    let _ = writeln!(
+        s,
+        "\n## Runs {label}\n\n| Psi | target m/s | speed m/s | fallen at s | steps | phase lag | swing s | stance s | period s | AEP cm | clearance |\n|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    for r in &e.runs {
+        let _ = writeln!(
+            s,
+            "| {:.2} | {:.3} | {:.3} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {:.2} |",
+            r.psi,
+            Objective::target_speed(r.psi),
+            r.speed_m_s,
+            if r.fallen {
+                format!("{:.2}", r.t_end_s)
+            } else {
+                "-".into()
+            },
+            r.steps,
+            r.phase_lag.map_or("-".into(), |l| format!("{l:.2}")),
+            r.swing_s,
+            r.stance_s,
+            r.period_s,
+            100.0 * r.aep_m,
+            r.clearance
+        );
+    }
+}
+
+#[derive(clap::Args)]
+pub struct TuneArgs {
+    /// Search space file (free parameters, bounds, objective); default: the shipped
+    /// server/tune/space.json (embedded).
+    #[arg(long)]
+    pub space: Option<std::path::PathBuf>,
+    /// Number of candidate evaluations (whole generations; the start and the result are
+    /// evaluated once more each).
+    #[arg(long, required_unless_present = "evaluate")]
+    pub budget: Option<usize>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output parameter set, e.g. docs/searches/NAME.json (NAME.report.json and .md beside it,
+    /// the checkpoint in NAME.checkpoint.json).
+    #[arg(long, required_unless_present = "evaluate")]
+    pub out: Option<std::path::PathBuf>,
+    /// Instead of searching, print the objective (parts and runs) of this parameter set
+    /// as JSON: one candidate's evaluation, a job for an external scheduler.
+    #[arg(long, conflicts_with_all = ["budget", "out", "resume"])]
+    pub evaluate: Option<String>,
+    /// Continue the search from the output's checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// No progress bar; one line per generation on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub executor: super::slurm::ExecutorArgs,
+}
+
+/// `felis tune`: one candidate's objective (`--evaluate`), or the search.
+pub fn main(a: TuneArgs) -> Result<()> {
+    if let Some(set) = &a.evaluate {
+        let space = Space::load(a.space.as_deref())?;
+        let e = evaluate(&crate::catalog::load_params(set)?, &space.objective)?;
+        println!("{}", serde_json::to_string_pretty(&e)?);
+        return Ok(());
+    }
+    run(&Args {
+        space: a.space,
+        budget: a.budget.context("--budget is required")?,
+        seed: a.seed,
+        out: a.out.context("--out is required")?,
+        resume: a.resume,
+        quiet: a.quiet,
+        executor: a.executor,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1475,7 +1561,7 @@ mod tests {
     #[test]
     fn the_walking_space_frees_the_same_values_and_weighs_short_cycles() {
         let space = |name: &str| {
-            let path = format!("{}/../tune/{name}", env!("CARGO_MANIFEST_DIR"));
+            let path = format!("{}/tune/{name}", env!("CARGO_MANIFEST_DIR"));
             Space::load(Some(Path::new(&path))).unwrap()
         };
         let (default, s) = (space("space.json"), space("space-walk.json"));
@@ -1516,9 +1602,12 @@ mod tests {
 
     #[test]
     fn the_embedded_default_is_the_shipped_search_result() {
-        // sim/params/physio-p*.json are copies of the searches' outputs in params/.
+        // sim/params/physio-p*.json are copies of the searches' outputs in docs/searches/.
         for name in ["physio-p1", "physio-p3"] {
-            let shipped = format!("{}/../params/{name}.json", env!("CARGO_MANIFEST_DIR"));
+            let shipped = format!(
+                "{}/../docs/searches/{name}.json",
+                env!("CARGO_MANIFEST_DIR")
+            );
             let text = std::fs::read_to_string(shipped).unwrap();
             assert_eq!(
                 ParamSet::from_json(&text).unwrap(),
@@ -1674,7 +1763,7 @@ mod tests {
         // A checkpoint and a space file written when parts and weights were structs.
         let path = concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../params/physio-p3.checkpoint.json"
+            "/../docs/searches/physio-p3.checkpoint.json"
         );
         let text = std::fs::read_to_string(path).unwrap();
         let ck: Checkpoint = parse_json(&text).unwrap();
@@ -1686,7 +1775,7 @@ mod tests {
         );
         let space = Space::load(Some(Path::new(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../tune/space-physio3.json"
+            "/tune/space-physio3.json"
         ))))
         .unwrap();
         assert_eq!(space.objective.weights[Part::Speed], 500.0);

@@ -1,0 +1,457 @@
+//! One run: `felis run` (a gait table or JSON, optionally its traces and steps as tables),
+//! `felis record` (a Rerun recording of it) and `felis export` (a recording back to the
+//! trace table). The run options shared with `felis sweep` live here (`Common`).
+
+use crate::catalog::{self, experiment_params, load_params, SetArgs};
+use crate::output::{provenance, rerun_log, table};
+use crate::study::report;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use felis_sim::experiment::{self, Protocol, Report};
+use felis_sim::{Leg, ParamSet};
+use provenance::Provenance;
+use serde::Serialize;
+use serde_json::json;
+use std::time::Instant;
+
+/// A leg on the command line, by the sim's own names (`left`, `right`).
+fn leg_arg() -> impl clap::builder::TypedValueParser<Value = Leg> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(felis_sim::LEGS)
+        .map(|s| Leg::parse(&s).expect("a leg the sim names"))
+}
+
+#[derive(Args, Clone)]
+pub struct Common {
+    /// Parameter set: an embedded name (spec, tuned, oscillator) or a JSON file.
+    #[arg(long, default_value = felis_sim::params::DEFAULT_SET)]
+    pub params: String,
+    /// Time step (s); default: the parameter set's.
+    #[arg(long)]
+    pub dt: Option<f64>,
+    /// Simulated duration (s).
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// Gait figures are means over steps after this time (s).
+    #[arg(long, default_value_t = experiment::DEFAULT_WARMUP_S)]
+    pub warmup: f64,
+    /// Which leg's first step is evoked.
+    #[arg(long, value_parser = leg_arg(), default_value = "left")]
+    pub first_leg: Leg,
+    /// When the first step is evoked (s).
+    #[arg(long, default_value_t = experiment::DEFAULT_FIRST_STEP_AT)]
+    pub first_step_at: f64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub set: SetArgs,
+}
+
+impl Common {
+    /// The `felis run` arguments of one run at `psi` with the overrides `set` (which
+    /// include this command's own `--set`): the same run as a sweep point.
+    pub fn run_args(&self, psi: f64, set: &SetArgs) -> Vec<String> {
+        let mut v: Vec<String> = [
+            "run",
+            "--params",
+            &self.params,
+            "--psi",
+            &psi.to_string(),
+            "--duration",
+            &self.duration.to_string(),
+            "--warmup",
+            &self.warmup.to_string(),
+            "--first-leg",
+            self.first_leg.name(),
+            "--first-step-at",
+            &self.first_step_at.to_string(),
+            "--json",
+        ]
+        .map(String::from)
+        .to_vec();
+        if let Some(dt) = self.dt {
+            v.extend(["--dt".into(), dt.to_string()]);
+        }
+        for s in &set.set {
+            v.extend(["--set".into(), s.clone()]);
+        }
+        v
+    }
+}
+
+#[derive(Args)]
+pub struct RunArgs {
+    /// An experiment protocol: an embedded name (fig9, sweep, perturb, oscillator) or a
+    /// JSON file (see sim/experiments/README.md). It sets Psi, duration, warm-up, first leg,
+    /// perturbations and parameter set, so those options cannot be given with it.
+    #[arg(long, conflicts_with_all = ["psi", "psi_schedule", "psi_ramp", "params", "dt", "duration", "warmup", "first_leg", "first_step_at"])]
+    pub experiment: Option<String>,
+    /// Constant descending drive Psi in [0, 1].
+    #[arg(long, conflicts_with = "psi_schedule")]
+    pub psi: Option<f64>,
+    /// Psi changes within the run: "0:0.1,10:0.4,20:0.1" (time s : Psi).
+    #[arg(long)]
+    pub psi_schedule: Option<String>,
+    /// With --psi-schedule: each change ramps linearly over this time (s); 0 = steps.
+    #[arg(long, default_value_t = 0.0)]
+    pub psi_ramp: f64,
+    #[command(flatten)]
+    pub common: Common,
+}
+
+#[derive(Args)]
+pub struct RunCmd {
+    #[command(flatten)]
+    pub run: RunArgs,
+    #[command(flatten)]
+    pub tables: TableArgs,
+}
+
+/// The run's data as tables (README, "Traces as tables").
+#[derive(Args)]
+pub struct TableArgs {
+    /// Write the run's time series to this file, .csv or .parquet: time, step, Psi, the
+    /// support, and per leg the synergies, NPG phase, muscles, joints, ground force, toe.
+    #[arg(long)]
+    pub trace: Option<std::path::PathBuf>,
+    /// Rows of --trace per simulated second.
+    #[arg(long, default_value_t = 1000.0)]
+    pub trace_hz: f64,
+    /// With --trace: every neuron's output too.
+    #[arg(long)]
+    pub trace_neurons: bool,
+    /// Write the run's steps to this file, .csv or .parquet: one row per step and leg.
+    #[arg(long)]
+    pub steps: Option<std::path::PathBuf>,
+}
+
+#[derive(Args)]
+pub struct RecordArgs {
+    #[command(flatten)]
+    pub run: RunArgs,
+    /// Output file.
+    #[arg(long, default_value = "recordings/walk.rrd")]
+    pub out: std::path::PathBuf,
+    #[command(flatten)]
+    pub tracing: rerun_log::Tracing,
+}
+
+/// A run report with the wall-clock figures the pure library cannot know.
+#[derive(Serialize)]
+pub struct Timed {
+    #[serde(flatten)]
+    pub report: Report,
+    pub wall_s: f64,
+    pub realtime_factor: f64,
+    pub provenance: Provenance,
+}
+
+/// `felis run`: a protocol file, a run with its tables, or one run.
+pub fn main(cmd: RunCmd) -> Result<()> {
+    let RunCmd { run: a, tables } = cmd;
+    if tables.trace.is_some() || tables.steps.is_some() {
+        return run_with_tables(&a, &tables);
+    }
+    if let Some(name) = &a.experiment {
+        return run_experiment(name, a.common.json, &a.common.set);
+    }
+    let p = run_protocol(&a)?;
+    let params = a.common.set.apply(load_params(&a.common.params)?)?;
+    let (_, t) = timed_run(params, &a.common.set.set, a.common.dt, &p, |_, _| {})?;
+    print_run(t, a.common.json)
+}
+
+/// The protocol of the common options with a Psi schedule and ramp, checked by the
+/// protocol's own rules (`Protocol::validate`, as a protocol file is); errors name the
+/// option.
+pub fn protocol(common: &Common, schedule: Vec<(f64, f64)>, ramp_s: f64) -> Result<Protocol> {
+    let p = Protocol {
+        psi_schedule: schedule,
+        psi_ramp_s: ramp_s,
+        duration_s: common.duration,
+        warmup_s: common.warmup,
+        first_leg: common.first_leg,
+        first_step_at_s: Some(common.first_step_at),
+        perturbations: Vec::new(),
+        inputs: Vec::new(),
+    };
+    p.validate().map_err(|e| {
+        let field = e.path.split('[').next().unwrap_or_default();
+        let option = match field {
+            "duration_s" => "--duration",
+            "warmup_s" => "--warmup",
+            "first_step_at_s" => "--first-step-at",
+            "psi_ramp_s" => "--psi-ramp",
+            _ => "--psi-schedule",
+        };
+        anyhow::anyhow!("{option}: {}", e.message)
+    })?;
+    Ok(p)
+}
+
+/// The protocol of `felis run` / `felis record`: constant Psi or a schedule.
+fn run_protocol(a: &RunArgs) -> Result<Protocol> {
+    let schedule = match (&a.psi_schedule, a.psi) {
+        (Some(s), _) => {
+            Protocol::parse_schedule(s).map_err(|e| anyhow::anyhow!("--psi-schedule: {e}"))?
+        }
+        (None, p) => {
+            let psi = p.unwrap_or(0.25);
+            if !felis_sim::sim::psi_ok(psi) {
+                bail!("--psi must be in [0, 1]");
+            }
+            vec![(0.0, psi)]
+        }
+    };
+    protocol(&a.common, schedule, a.psi_ramp)
+}
+
+/// `felis run --experiment`: every run of the protocol file, in parallel.
+fn run_experiment(name: &str, json: bool, set: &SetArgs) -> Result<()> {
+    let mut e = catalog::load_experiment(name)?;
+    if !set.set.is_empty() {
+        let params = set.apply(experiment_params(&e.params)?)?;
+        e.params = experiment::ParamsSource::Inline(Box::new(params));
+    }
+    let runs = report::run_all(&report::jobs(&e)?, false)?;
+    let reports: Vec<&Report> = runs.iter().map(|r| &r.report).collect();
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({"experiment": &e, "runs": reports}))?
+        );
+    } else {
+        println!("{} (version {}): {}", e.name, e.version, e.description);
+        print_reports(&reports, None);
+    }
+    Ok(())
+}
+
+/// The one run the arguments describe: its set, protocol and time step (an experiment
+/// must hold a single run).
+fn single_run(a: &RunArgs) -> Result<(ParamSet, Protocol, Option<f64>)> {
+    let (params, p, dt) = match &a.experiment {
+        Some(name) => {
+            let e = catalog::load_experiment(name)?;
+            let mut runs = e.runs();
+            if runs.len() != 1 {
+                bail!(
+                    "{name} is a sweep of {} runs: give one with --psi",
+                    runs.len()
+                );
+            }
+            (experiment_params(&e.params)?, runs.remove(0), e.dt_s)
+        }
+        None => (
+            load_params(&a.common.params)?,
+            run_protocol(a)?,
+            a.common.dt,
+        ),
+    };
+    Ok((a.common.set.apply(params)?, p, dt))
+}
+
+/// `felis run --trace/--steps`: one run, its tables written beside the usual output.
+fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
+    if !(out.trace_hz.is_finite() && out.trace_hz > 0.0 && out.trace_hz <= 1e5) {
+        bail!("--trace-hz must be in (0, 100000]");
+    }
+    let (params, p, dt) = single_run(a)?;
+    let mut trace: Option<table::Trace> = None;
+    let (sim, t) = timed_run(params, &a.common.set.set, dt, &p, |sim, _| {
+        if out.trace.is_some() {
+            trace
+                .get_or_insert_with(|| table::Trace::new(sim, out.trace_hz, out.trace_neurons))
+                .sample(sim)
+        }
+    })?;
+    let meta = [(
+        "felis_provenance".to_string(),
+        serde_json::to_string(&t.provenance)?,
+    )];
+    if let (Some(path), Some(trace)) = (&out.trace, trace) {
+        let mut table = trace.into_table();
+        table.metadata = meta.to_vec();
+        table.write(path)?;
+        eprintln!(
+            "felis: wrote {} rows of {} columns to {}",
+            table.rows(),
+            table.columns.len(),
+            path.display()
+        );
+    }
+    if let Some(path) = &out.steps {
+        let mut table = table::steps(&sim);
+        table.metadata = meta.to_vec();
+        table.write(path)?;
+        eprintln!("felis: wrote {} steps to {}", table.rows(), path.display());
+    }
+    print_run(t, a.common.json)
+}
+
+/// One run: its JSON object, or the table.
+fn print_run(t: Timed, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(&t)?);
+    } else {
+        print_table(&[t]);
+    }
+    Ok(())
+}
+
+/// Several runs: a JSON array, or the table.
+pub fn print_runs(runs: &[Timed], json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(runs)?);
+    } else {
+        print_table(runs);
+    }
+    Ok(())
+}
+
+pub fn record(a: RecordArgs) -> Result<()> {
+    let (params, p, dt) = single_run(&a.run)?;
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    // Same inputs, same recording id: two identical runs give identical files.
+    let id = format!("felis-{}-{p:?}-{dt:?}", params.name);
+    let rec = rerun_log::file_stream(&a.out, &id, None)
+        .with_context(|| format!("opening {}", a.out.display()))?;
+    let neurons = felis_sim::sim::neuron_names(&params).map_err(|e| anyhow::anyhow!("{e}"))?;
+    // Named by its inputs, not by its file: the same inputs give the same recording.
+    let what = a.run.experiment.clone().unwrap_or_else(|| {
+        let psi: Vec<String> = p.psi_schedule.iter().map(|(_, v)| v.to_string()).collect();
+        format!("Psi {}", psi.join(" -> "))
+    });
+    let about = rerun_log::About {
+        name: format!("felis record: {what}, {} s, {}", p.duration_s, params.name),
+        experiment: Some(json!({"experiment": a.run.experiment, "dt_s": dt, "protocol": p})),
+    };
+    let mut logger = rerun_log::Logger::new(rec, &params, &neurons, a.tracing, &about)?;
+    let (_, t) = timed_run(params, &a.run.common.set.set, dt, &p, |sim, events| {
+        logger.log(sim, events)
+    })?;
+    logger.flush();
+    drop(logger);
+    eprintln!(
+        "felis: recorded {:.1} s of simulation to {} in {:.1} s ({:.1}x real time)",
+        t.report.steps_simulated as f64 * t.report.dt_s,
+        a.out.display(),
+        t.wall_s,
+        t.realtime_factor
+    );
+    if a.run.common.json {
+        println!("{}", serde_json::to_string_pretty(&t)?);
+    }
+    Ok(())
+}
+
+pub fn timed_run(
+    params: ParamSet,
+    set: &[String],
+    dt: Option<f64>,
+    p: &Protocol,
+    progress: impl FnMut(&felis_sim::Simulation, &[felis_sim::Event]),
+) -> Result<(felis_sim::Simulation, Timed)> {
+    let provenance = Provenance::of(&params, set);
+    let start = Instant::now();
+    let (sim, report) =
+        experiment::run(params, dt, p, progress).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let wall_s = start.elapsed().as_secs_f64();
+    let sim_s = report.steps_simulated as f64 * report.dt_s;
+    Ok((
+        sim,
+        Timed {
+            realtime_factor: sim_s / wall_s.max(1e-9),
+            wall_s,
+            report,
+            provenance,
+        },
+    ))
+}
+
+pub fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("-".into(), |x| format!("{x:.digits$}"))
+}
+
+fn print_table(runs: &[Timed]) {
+    let rows: Vec<(&Report, Option<f64>)> = runs
+        .iter()
+        .map(|t| (&t.report, Some(t.realtime_factor)))
+        .collect();
+    print_rows(&rows);
+    // Which overrides each row ran with, when they differ.
+    if runs
+        .iter()
+        .any(|t| t.provenance.set != runs[0].provenance.set)
+    {
+        for (i, t) in runs.iter().enumerate() {
+            let set = t.provenance.set.join(" ");
+            println!("  row {}: psi {:.2}, --set {set}", i + 1, t.report.psi);
+        }
+    }
+}
+
+fn print_reports(reports: &[&Report], rtf: Option<f64>) {
+    let rows: Vec<(&Report, Option<f64>)> = reports.iter().map(|r| (*r, rtf)).collect();
+    print_rows(&rows);
+}
+
+/// The gait table: one row per run (RTF: real-time factor, when measured).
+fn print_rows(runs: &[(&Report, Option<f64>)]) {
+    println!(
+        "{:>5} {:>7} {:>6} {:>5} | {:>4} {:>7} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>4} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>6}",
+        "psi", "speed", "lag", "fall", "nL", "stanceL", "swingL", "periodL", "dutyL", "AEP_L", "PEP_L", "nR", "stanceR", "swingR", "dutyR", "AEP_R", "PEP_R", "RTF"
+    );
+    for &(r, rtf) in runs {
+        let (nl, nr) = (r.figures.legs.left.steps, r.figures.legs.right.steps);
+        let (l, rt) = (&r.figures.legs.left.mean, &r.figures.legs.right.mean);
+        println!(
+            "{:>5.2} {:>7.3} {:>6} {:>5} | {:>4} {:>7.3} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>4} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>6}",
+            r.psi, r.figures.speed_m_s, opt(r.figures.phase_lag, 2), opt(r.fall_time_s, 1),
+            nl, l.stance_s, l.swing_s, l.period_s, l.duty, l.aep_m, l.pep_m,
+            nr, rt.stance_s, rt.swing_s, rt.duty, rt.aep_m, rt.pep_m, opt(rtf, 1)
+        );
+        for s in r.segments.iter().flatten() {
+            println!(
+                "  segment {:>5.1}-{:<5.1} psi {:.2}: speed {:.3} m/s, lag {}, duty L {:.2} R {:.2}, period L {:.3} s",
+                s.t_start_s, s.t_end_s, s.psi, s.figures.speed_m_s, opt(s.figures.phase_lag, 2),
+                s.figures.legs.left.mean.duty, s.figures.legs.right.mean.duty, s.figures.legs.left.mean.period_s
+            );
+        }
+    }
+}
+
+/// `felis export`: a recording's traces as a table.
+#[derive(Args)]
+pub struct ExportArgs {
+    /// The `.rrd` recording (from `felis record`, `felis serve --record` or the API).
+    pub recording: std::path::PathBuf,
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+/// `felis export`: the recording's trace table, with what made it in its metadata.
+pub fn export(a: ExportArgs) -> Result<()> {
+    let ExportArgs { recording, out } = a;
+    let mut table = table::from_recording(&recording)?;
+    table.metadata = vec![(
+        "felis_provenance".to_string(),
+        serde_json::to_string(&json!({
+            "felis": provenance::VERSION,
+            "git_revision": provenance::GIT_REVISION,
+            "recording": recording.display().to_string(),
+            "command_line": std::env::args().collect::<Vec<_>>(),
+        }))?,
+    )];
+    table.write(&out)?;
+    eprintln!(
+        "felis: wrote {} rows of {} columns to {}",
+        table.rows(),
+        table.columns.len(),
+        out.display()
+    );
+    Ok(())
+}
