@@ -43,6 +43,10 @@ pub struct BenchArgs {
     /// With --convergence: print the Markdown table instead of JSON.
     #[arg(long, requires = "convergence")]
     pub table: bool,
+    /// With --convergence: this many more reference runs, each with the first step 10 ms
+    /// later, for the figures' sensitivity to the start alone.
+    #[arg(long, default_value_t = 2, requires = "convergence")]
+    pub spread: usize,
     #[arg(long, default_value_t = 0.25)]
     pub psi: f64,
     #[arg(long, default_value_t = 30.0)]
@@ -64,12 +68,14 @@ pub fn main(a: BenchArgs) -> Result<()> {
         return load(&params, a.psi, a.duration);
     }
     if a.convergence {
+        let psis = [0.05, 0.25, 0.45];
         let v = convergence(
             &params,
             a.reference,
-            &[0.05, 0.25, 0.45],
+            &psis,
             a.duration,
             a.tolerance,
+            a.spread,
         )?;
         if a.table {
             print!("{}", convergence_table(&v));
@@ -465,36 +471,50 @@ pub fn settings() -> Vec<Setting> {
     v
 }
 
-/// A run at an integration setting: its report and wall time (s).
-fn run_at(params: &ParamSet, s: Setting, psi: f64, secs: f64) -> Result<(Report, f64)> {
+/// A run at an integration setting, its first step evoked `delay_s` after the usual
+/// time: its report and wall time (s).
+fn run_at(
+    params: &ParamSet,
+    s: Setting,
+    psi: f64,
+    secs: f64,
+    delay_s: f64,
+) -> Result<(Report, f64)> {
     let mut p = params.clone();
     p.sim.solver_iterations.value = s.substeps as f64;
+    let protocol = Protocol {
+        first_step_at_s: Some(experiment::DEFAULT_FIRST_STEP_AT + delay_s),
+        ..Protocol::constant(psi, secs)
+    };
     let start = Instant::now();
-    let (_, r) = experiment::run(
-        p,
-        Some(s.dt_ms * 1e-3),
-        &Protocol::constant(psi, secs),
-        |_, _| {},
-    )
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (_, r) = experiment::run(p, Some(s.dt_ms * 1e-3), &protocol, |_, _| {})
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok((r, start.elapsed().as_secs_f64()))
 }
 
+/// The first-step delays of the reference's spread runs: 10 ms apart.
+fn spread_delays(spread: usize) -> impl Iterator<Item = f64> {
+    (1..=spread).map(|k| 0.01 * k as f64)
+}
+
 /// `felis bench --convergence`: the gait figures at each setting against the reference,
-/// per Psi; the cheapest setting within `tol` at every Psi is the one to use.
+/// per Psi; the cheapest setting within `tol` at every Psi is the one to use. `spread`
+/// more reference runs, each with the first step 10 ms later, measure how far the figures
+/// move with the start alone at the finest integration: a setting cannot be judged closer
+/// to the reference than that.
 pub fn convergence(
     params: &ParamSet,
     reference: Setting,
     psis: &[f64],
     secs: f64,
     tol: f64,
+    spread: usize,
 ) -> Result<serde_json::Value> {
-    let mut jobs: Vec<(Setting, f64)> = Vec::new();
+    let mut jobs: Vec<(Setting, f64, f64)> = Vec::new();
     for &psi in psis {
-        jobs.push((reference, psi));
-        for s in settings() {
-            jobs.push((s, psi));
-        }
+        jobs.push((reference, psi, 0.0));
+        jobs.extend(spread_delays(spread).map(|d| (reference, psi, d)));
+        jobs.extend(settings().into_iter().map(|s| (s, psi, 0.0)));
     }
     // The costliest runs first, so the parallel tail is short.
     let cost = |s: &Setting| s.substeps as f64 / s.dt_ms;
@@ -504,14 +524,25 @@ pub fn convergence(
         jobs.len(),
         rayon::current_num_threads()
     );
-    let runs: Vec<(Setting, f64, Report, f64)> = jobs
+    let runs: Vec<(Setting, f64, f64, Report, f64)> = jobs
         .par_iter()
-        .map(|&(s, psi)| run_at(params, s, psi, secs).map(|(r, w)| (s, psi, r, w)))
+        .map(|&(s, psi, d)| run_at(params, s, psi, secs, d).map(|(r, w)| (s, psi, d, r, w)))
         .collect::<Result<_>>()?;
-    let find = |s: Setting, psi: f64| {
-        runs.iter()
-            .find(|r| r.0.dt_ms == s.dt_ms && r.0.substeps == s.substeps && r.1 == psi)
-            .expect("every job ran")
+    let find = |s: Setting, psi: f64, delay: f64| {
+        let (_, _, _, r, w) = runs
+            .iter()
+            .find(|r| {
+                r.0.dt_ms == s.dt_ms && r.0.substeps == s.substeps && r.1 == psi && r.2 == delay
+            })
+            .expect("every job ran");
+        (r, *w)
+    };
+    // How far a run is from the reference at its Psi: the deviations and the worst one.
+    let against_reference = |r: &Report, psi: f64| {
+        let (base, _) = find(reference, psi, 0.0);
+        let d = (!r.fallen && !base.fallen).then(|| r.figures.deviation(&base.figures));
+        let (what, dev) = d.as_ref().map_or(("fall", f64::INFINITY), |d| d.worst());
+        (d, what, dev)
     };
     let mut rows = Vec::new();
     let mut chosen: Option<(Setting, f64)> = None;
@@ -520,14 +551,8 @@ pub fn convergence(
         let mut per_psi = Vec::new();
         let (mut sim_s, mut wall_s) = (0.0, 0.0);
         for &psi in psis {
-            let (_, _, r, w) = find(s, psi);
-            let (_, _, base, _) = find(reference, psi);
-            let d = if r.fallen || base.fallen {
-                None
-            } else {
-                Some(r.figures.deviation(&base.figures))
-            };
-            let (what, dev) = d.map_or(("fall", f64::INFINITY), |d| d.worst());
+            let (r, w) = find(s, psi, 0.0);
+            let (d, what, dev) = against_reference(r, psi);
             worst = worst.max(dev);
             sim_s += r.steps_simulated as f64 * r.dt_s;
             wall_s += w;
@@ -543,8 +568,14 @@ pub fn convergence(
     let references: Vec<_> = psis
         .iter()
         .map(|&psi| {
-            let (_, _, r, w) = find(reference, psi);
-            json!({"psi": psi, "fallen": r.fallen, "figures": r.figures, "wall_s": w})
+            let (r, w) = find(reference, psi, 0.0);
+            let spread: Vec<_> = spread_delays(spread)
+                .map(|delay| {
+                    let (d, what, dev) = against_reference(find(reference, psi, delay).0, psi);
+                    json!({"first_step_later_s": delay, "deviation": d, "worst": what, "worst_deviation": dev})
+                })
+                .collect();
+            json!({"psi": psi, "fallen": r.fallen, "figures": r.figures, "wall_s": w, "spread": spread})
         })
         .collect();
     Ok(json!({
@@ -552,8 +583,21 @@ pub fn convergence(
         "params": params.name, "duration_s": secs, "tolerance": tol, "reference": reference,
         "references": references, "settings": rows,
         "chosen": chosen.map(|c| json!({"setting": c.0, "realtime_factor": c.1})),
-        "note": "deviations: speed, stance, swing, period, duty relative; AEP, PEP relative to the step length; phase lag in cycles; worse leg. Real-time factors are from runs in parallel on all cores: for the machine-independent throughput use `felis bench`.",
+        "note": "deviations: speed, stance, swing, period, duty relative; AEP, PEP relative to the step length; phase lag in cycles; worse leg. `spread`: the reference setting with the first step evoked later, against the reference: the figures' sensitivity to the start alone. Real-time factors are from runs in parallel on all cores: for the machine-independent throughput use `felis bench`.",
     }))
+}
+
+/// A run's worst deviation and its figure as a table cell; a fall (or a figure missing,
+/// which serialises as null) as "fall".
+fn deviation_cell(run: &serde_json::Value) -> String {
+    match run["worst_deviation"].as_f64() {
+        Some(d) if d.is_finite() => format!(
+            " {:.2} % ({}) |",
+            100.0 * d,
+            run["worst"].as_str().unwrap_or("")
+        ),
+        _ => " fall |".to_string(),
+    }
 }
 
 /// The convergence study as a Markdown table (the README's).
@@ -578,15 +622,19 @@ pub fn convergence_table(v: &serde_json::Value) -> String {
             row["realtime_factor"].as_f64().unwrap_or(0.0)
         );
         for r in row["runs"].as_array().into_iter().flatten() {
-            // A fall (or a figure missing) serialises as null.
-            out += &match r["worst_deviation"].as_f64() {
-                Some(d) if d.is_finite() => format!(
-                    " {:.2} % ({}) |",
-                    100.0 * d,
-                    r["worst"].as_str().unwrap_or("")
-                ),
-                _ => " fall |".to_string(),
-            };
+            out += &deviation_cell(r);
+        }
+        out += "\n";
+    }
+    // The reference with a later first step: how far the start alone moves the figures.
+    let spread_runs = v["references"][0]["spread"].as_array().map_or(0, Vec::len);
+    for k in 0..spread_runs {
+        let delay = v["references"][0]["spread"][k]["first_step_later_s"]
+            .as_f64()
+            .unwrap_or(0.0);
+        out += &format!("| reference, first step {:.0} ms later | | |", 1e3 * delay);
+        for r in v["references"].as_array().into_iter().flatten() {
+            out += &deviation_cell(&r["spread"][k]);
         }
         out += "\n";
     }
@@ -618,6 +666,7 @@ pub fn headless(
             },
             psi,
             secs,
+            0.0,
         )?;
         let rtf = r.steps_simulated as f64 * dt / wall;
         eprintln!(
@@ -647,4 +696,33 @@ pub fn headless(
         "full_model": {"realtime_factor_median": full_m, "steps_per_s_median": full_m / dt, "realtime_factors": full},
         "physics_only": {"realtime_factor_median": physics_m, "steps_per_s_median": physics_m / dt, "realtime_factors": physics},
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_setting_equal_to_the_reference_deviates_by_nothing_and_the_spread_is_reported() {
+        let params = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();
+        let reference = Setting {
+            dt_ms: 0.25,
+            substeps: 2,
+        };
+        let v = convergence(&params, reference, &[0.25], 6.5, 0.01, 1).unwrap();
+        let rows = v["settings"].as_array().unwrap();
+        assert_eq!(rows.len(), settings().len());
+        let same = rows
+            .iter()
+            .find(|r| r["setting"]["dt_ms"] == 0.25 && r["setting"]["substeps"] == 2)
+            .unwrap();
+        // The same deterministic run: no deviation (a fall would be infinite, null here).
+        assert_eq!(same["worst_deviation"].as_f64(), Some(0.0), "{same}");
+        let spread = &v["references"][0]["spread"];
+        assert_eq!(spread.as_array().unwrap().len(), 1);
+        assert_eq!(spread[0]["first_step_later_s"], 0.01);
+        let table = convergence_table(&v);
+        assert_eq!(table.lines().count(), 2 + settings().len() + 1, "{table}");
+        assert!(table.contains("| 0.25 | 2 |") && table.contains("first step 10 ms later"));
+    }
 }

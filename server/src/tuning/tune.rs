@@ -20,12 +20,28 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-/// The default space, shipped as `server/tune/space.json` and embedded so `felis tune` works
-/// from any folder.
-pub const DEFAULT_SPACE: (&str, &str) = (
-    "server/tune/space-physio2.json",
-    include_str!("../../tune/space-physio2.json"),
-);
+/// The shipped search spaces (`server/tune/`), embedded so `--space NAME` works from any
+/// folder.
+pub const SPACES: [(&str, &str); 6] = [
+    ("space", include_str!("../../tune/space.json")),
+    ("space-walk", include_str!("../../tune/space-walk.json")),
+    ("space-physio", include_str!("../../tune/space-physio.json")),
+    (
+        "space-physio2",
+        include_str!("../../tune/space-physio2.json"),
+    ),
+    (
+        "space-physio3",
+        include_str!("../../tune/space-physio3.json"),
+    ),
+    (
+        "space-physio4",
+        include_str!("../../tune/space-physio4.json"),
+    ),
+];
+
+/// The default space: the second physiological objective.
+pub const DEFAULT_SPACE: &str = "space-physio2";
 
 // ----- The space file ----------------------------------------------------------------
 
@@ -242,15 +258,19 @@ impl Space {
         })
     }
 
-    pub fn load(path: Option<&Path>) -> Result<Self> {
-        match path {
-            None => Self::from_json(DEFAULT_SPACE.0, DEFAULT_SPACE.1),
-            Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                Self::from_json(&p.display().to_string(), &text)
-            }
+    /// A space by embedded name or file (the catalog's rule); None: the default.
+    pub fn load(name: Option<&str>) -> Result<Self> {
+        let name = name.unwrap_or(DEFAULT_SPACE);
+        if let Some(text) = crate::catalog::file_text(name)? {
+            return Self::from_json(name, &text);
         }
+        let (_, text) = SPACES.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+            let names: Vec<_> = SPACES.iter().map(|(n, _)| *n).collect();
+            anyhow::anyhow!(
+                "no search space named `{name}` (embedded: {names:?}; or give a .json file)"
+            )
+        })?;
+        Self::from_json(&format!("server/tune/{name}.json"), text)
     }
 
     /// The start in search coordinates.
@@ -1085,7 +1105,7 @@ fn eval_point(space: &Space, u: &[f64]) -> Result<Evaluation> {
 fn on_cluster(
     slurm: &slurm::Slurm,
     space: &Space,
-    space_file: Option<&Path>,
+    space_arg: Option<&str>,
     generation: u64,
     xs: &[Vec<f64>],
 ) -> Result<Vec<Evaluation>> {
@@ -1096,8 +1116,8 @@ fn on_cluster(
         std::fs::write(&file, candidate(space, u)?.to_json())
             .with_context(|| format!("writing {}", file.display()))?;
         let mut t = vec!["tune".to_string()];
-        if let Some(s) = space_file {
-            t.extend(["--space".into(), s.display().to_string()]);
+        if let Some(s) = space_arg {
+            t.extend(["--space".into(), s.to_string()]);
         }
         t.extend(["--evaluate".into(), file.display().to_string()]);
         tasks.push(t);
@@ -1120,7 +1140,7 @@ fn round6(x: f64) -> f64 {
 }
 
 pub struct Args {
-    pub space: Option<PathBuf>,
+    pub space: Option<String>,
     pub budget: usize,
     pub seed: u64,
     pub out: PathBuf,
@@ -1159,9 +1179,16 @@ pub fn run(a: &Args) -> Result<()> {
     let bar = progress_bar(a, &ck);
     // The work folder of a cluster search: beside the output, like its checkpoint.
     let cluster = slurm::Slurm::of(&a.executor, &a.out.with_extension("slurm"))?;
-    let space_file = match &a.space {
-        Some(p) => Some(std::fs::canonicalize(p).with_context(|| format!("{}", p.display()))?),
-        None => None,
+    // The tasks' --space: a file by its absolute path (tasks may start elsewhere), an
+    // embedded name as it is.
+    let space_arg = match &a.space {
+        Some(p) if crate::catalog::file_text(p)?.is_some() => Some(
+            std::fs::canonicalize(p)
+                .with_context(|| p.clone())?
+                .display()
+                .to_string(),
+        ),
+        other => other.clone(),
     };
     let mut local = on_cores(|u| {
         let e = eval_point(&space, u);
@@ -1172,7 +1199,7 @@ pub fn run(a: &Args) -> Result<()> {
         &mut ck,
         a.budget,
         |generation, xs| match &cluster {
-            Some(c) => on_cluster(c, &space, space_file.as_deref(), generation, xs),
+            Some(c) => on_cluster(c, &space, space_arg.as_deref(), generation, xs),
             None => local(generation, xs),
         },
         |ck| {
@@ -1490,10 +1517,11 @@ fn runs_table(s: &mut String, label: &str, e: &Evaluation) {
 
 #[derive(clap::Args)]
 pub struct TuneArgs {
-    /// Search space file (free parameters, bounds, objective); default: the shipped
-    /// server/tune/space.json (embedded).
-    #[arg(long)]
-    pub space: Option<std::path::PathBuf>,
+    /// Search space (free parameters, bounds, objective): an embedded name (`space`,
+    /// `space-walk`, `space-physio`, `space-physio2`, `space-physio3`, `space-physio4`:
+    /// the files of server/tune/) or a JSON file; default `space-physio2`.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub space: Option<String>,
     /// Number of candidate evaluations (whole generations; the start and the result are
     /// evaluated once more each).
     #[arg(long, required_unless_present = "evaluate")]
@@ -1559,10 +1587,37 @@ mod tests {
     }
 
     #[test]
+    fn every_shipped_space_loads_by_name_as_from_its_file() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tune");
+        let mut files: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter_map(|f| f.strip_suffix(".json").map(String::from))
+            .collect();
+        files.sort();
+        let mut names: Vec<String> = SPACES.iter().map(|(n, _)| n.to_string()).collect();
+        names.sort();
+        assert_eq!(files, names, "server/tune/ and SPACES list the same spaces");
+        for (name, _) in SPACES {
+            let file = format!("{dir}/{name}.json");
+            let (a, b) = (
+                Space::load(Some(name)).unwrap(),
+                Space::load(Some(&file)).unwrap(),
+            );
+            assert_eq!(
+                (a.hash, a.origin),
+                (b.hash, format!("server/tune/{name}.json"))
+            );
+        }
+        let e = Space::load(Some("nonesuch")).unwrap_err().to_string();
+        assert!(e.contains("nonesuch") && e.contains("space-physio2"), "{e}");
+    }
+
+    #[test]
     fn the_walking_space_frees_the_same_values_and_weighs_short_cycles() {
         let space = |name: &str| {
             let path = format!("{}/tune/{name}", env!("CARGO_MANIFEST_DIR"));
-            Space::load(Some(Path::new(&path))).unwrap()
+            Space::load(Some(&path)).unwrap()
         };
         let (default, s) = (space("space.json"), space("space-walk.json"));
         let paths = |s: &Space| {
@@ -1773,10 +1828,10 @@ mod tests {
             best[Part::Speed] > 40.0 && best[Part::Clearance] > 20.0,
             "{best:?}"
         );
-        let space = Space::load(Some(Path::new(concat!(
+        let space = Space::load(Some(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/tune/space-physio3.json"
-        ))))
+        )))
         .unwrap();
         assert_eq!(space.objective.weights[Part::Speed], 500.0);
         assert_eq!(space.objective.weights[Part::Cat], 0.0);
