@@ -86,3 +86,40 @@ fn main() -> Result<()> {
         Cmd::Diff(a) => sets::diff(a),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// docs/architecture.md's rules, checked on the sources: the study, the search, the
+    /// headless commands, the outputs and the catalog never import the live server, and no
+    /// module reaches into this file's command table.
+    #[test]
+    fn the_wings_keep_their_import_rules() {
+        let src = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+        let mut files = vec![src.join("catalog.rs")];
+        for wing in ["study", "tuning", "headless", "output"] {
+            for e in std::fs::read_dir(src.join(wing)).unwrap() {
+                files.push(e.unwrap().path());
+            }
+        }
+        for wing in ["serve", "study", "tuning", "headless", "output"] {
+            for e in std::fs::read_dir(src.join(wing)).unwrap() {
+                let path = e.unwrap().path();
+                let text = std::fs::read_to_string(&path).unwrap();
+                assert!(
+                    !text.contains("crate::Cmd") && !text.contains("crate::Cli"),
+                    "{} imports main",
+                    path.display()
+                );
+            }
+        }
+        assert!(files.len() > 10);
+        for path in files {
+            let text = std::fs::read_to_string(&path).unwrap();
+            assert!(
+                !text.contains("crate::serve") && !text.contains("super::serve"),
+                "{} imports the live server",
+                path.display()
+            );
+        }
+    }
+}
