@@ -160,11 +160,6 @@ fn rss_kb() -> u64 {
 pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("felis-bench-{}", std::process::id()));
     let sim_t = |l: &live::Live| l.snapshot.borrow().state.t;
-    let stop = |l: live::Live, h: std::thread::JoinHandle<()>| {
-        l.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        drop(l);
-        let _ = h.join();
-    };
     // 1. Pacing at rate 1, streaming and recording, with the HTTP API on loopback.
     eprintln!("live bench: {pace_s} s at rate 1 with Rerun streaming and recording...");
     let paced = loop_options(params, psi, live::Rate::Factor(1.0), Some(("paced", &dir)));
@@ -201,7 +196,7 @@ pub fn live(params: &ParamSet, psi: f64, pace_s: f64) -> Result<()> {
         let (w0, t0) = (Instant::now(), sim_t(&l));
         std::thread::sleep(std::time::Duration::from_secs(10));
         let r = (sim_t(&l) - t0) / w0.elapsed().as_secs_f64();
-        stop(l, h);
+        l.shut_down(h);
         Ok(r)
     };
     let max_plain = rtf(false)?;

@@ -34,19 +34,28 @@ pub fn experiment_params(source: &experiment::ParamsSource) -> Result<ParamSet> 
     }
 }
 
+/// The text of `name` by the catalog's rule: a file's, or else the shipped entry's of that
+/// name (`kind` names what is looked up in the error; the shipped files live in `folder`).
+/// Returns where it came from and the text.
+pub fn resolve(
+    kind: &str,
+    name: &str,
+    shipped: &[(&str, &str)],
+    folder: &str,
+) -> Result<(String, String)> {
+    if let Some(text) = file_text(name)? {
+        return Ok((name.to_string(), text));
+    }
+    let (_, text) = shipped.iter().find(|(n, _)| *n == name).ok_or_else(|| {
+        let names: Vec<_> = shipped.iter().map(|(n, _)| *n).collect();
+        anyhow::anyhow!("no {kind} named `{name}` (embedded: {names:?}; or give a .json file)")
+    })?;
+    Ok((format!("{folder}/{name}.json"), text.to_string()))
+}
+
 /// A protocol by embedded name or file path. Errors name the file and the field.
 pub fn load_experiment(name: &str) -> Result<experiment::Experiment> {
-    let (origin, text) = if let Some(text) = file_text(name)? {
-        (name.to_string(), text)
-    } else {
-        let text = experiment::embedded(name).ok_or_else(|| {
-            let names: Vec<_> = experiment::EMBEDDED.iter().map(|(n, _)| *n).collect();
-            anyhow::anyhow!(
-                "no experiment named `{name}` (embedded: {names:?}; or give a .json file)"
-            )
-        })?;
-        (format!("sim/experiments/{name}.json"), text.to_string())
-    };
+    let (origin, text) = resolve("experiment", name, &experiment::EMBEDDED, "sim/experiments")?;
     experiment::Experiment::from_json(&text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))
 }
 

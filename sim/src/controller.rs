@@ -154,7 +154,7 @@ fn build_moss(net: &mut Network, p: &ControllerParams, dt: f64) -> Result<[usize
         ig[k] = build_synergy(net, moss, syn, gate, im_kind, dt)?;
     }
     for (no, pw) in &moss.pathways {
-        build_pathway(net, moss, no, pw, gate, dt)?;
+        build_pathway(net, moss, *no, pw, gate, dt)?;
     }
     Ok(ig)
 }
@@ -221,7 +221,7 @@ fn build_synergy(
 fn build_pathway(
     net: &mut Network,
     moss: &crate::params::MossParams,
-    no: &u32,
+    no: u32,
     pw: &crate::params::PathwayP,
     gate: f64,
     dt: f64,

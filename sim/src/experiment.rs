@@ -425,11 +425,6 @@ pub const EMBEDDED: [(&str, &str); 4] = [
     ("oscillator", include_str!("../experiments/oscillator.json")),
 ];
 
-/// The text of a shipped protocol by name.
-pub fn embedded(name: &str) -> Option<&'static str> {
-    EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
-}
-
 /// An experiment protocol file (`sim/experiments/*.json`): a named, versioned description of
 /// one run, or of a sweep (one run per Psi value).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -770,6 +765,11 @@ impl Experiment {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A shipped protocol's text by name.
+    fn embedded(name: &str) -> Option<&'static str> {
+        EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+    }
 
     fn figures_of(speed: f64, lag: f64, period: f64, aep: f64, pep: f64) -> Figures {
         let leg = LegSummary {

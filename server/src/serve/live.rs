@@ -275,12 +275,6 @@ impl Session {
             ));
         }
         let duration_s = steps as f64 * dt;
-        if !(duration_s > 0.0 && duration_s <= experiment::MAX_DURATION_S) {
-            return Err(format!(
-                "an experiment lasts (0, {}] s; the session has run {duration_s} s",
-                experiment::MAX_DURATION_S
-            ));
-        }
         let log = self.log.lock().expect("session log");
         let inputs = log[..self.len]
             .iter()
@@ -291,7 +285,7 @@ impl Session {
                 input: input.clone(),
             })
             .collect();
-        Ok(Experiment {
+        let e = Experiment {
             name: "session".into(),
             version: 1,
             description: format!(
@@ -310,7 +304,16 @@ impl Session {
                 inputs,
             },
             sweep_psi: None,
-        })
+        };
+        // A protocol's own rules, as for a file: a session too short or too long for one is
+        // not replayable.
+        e.protocol.validate().map_err(|err| {
+            format!(
+                "not replayable as an experiment: {}: {} (the session has run {duration_s} s)",
+                err.path, err.message
+            )
+        })?;
+        Ok(e)
     }
 }
 
@@ -338,6 +341,13 @@ pub struct Live {
 }
 
 impl Live {
+    /// Stop the loop and wait for its thread (it closes any recording first).
+    pub fn shut_down(self, thread: std::thread::JoinHandle<()>) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        drop(self);
+        let _ = thread.join();
+    }
+
     /// Send a command and wait for the step at which it applied.
     pub async fn send(&self, cmd: Command) -> Result<Reply, &'static str> {
         let (tx, rx) = oneshot::channel();

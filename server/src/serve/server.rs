@@ -201,9 +201,7 @@ impl Server {
         sim_thread: std::thread::JoinHandle<()>,
         rt: tokio::runtime::Runtime,
     ) {
-        live.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        drop(live);
-        let _ = sim_thread.join();
+        live.shut_down(sim_thread);
         rt.shutdown_timeout(std::time::Duration::from_secs(1));
     }
 }

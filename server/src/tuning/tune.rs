@@ -261,16 +261,8 @@ impl Space {
     /// A space by embedded name or file (the catalog's rule); None: the default.
     pub fn load(name: Option<&str>) -> Result<Self> {
         let name = name.unwrap_or(DEFAULT_SPACE);
-        if let Some(text) = crate::catalog::file_text(name)? {
-            return Self::from_json(name, &text);
-        }
-        let (_, text) = SPACES.iter().find(|(n, _)| *n == name).ok_or_else(|| {
-            let names: Vec<_> = SPACES.iter().map(|(n, _)| *n).collect();
-            anyhow::anyhow!(
-                "no search space named `{name}` (embedded: {names:?}; or give a .json file)"
-            )
-        })?;
-        Self::from_json(&format!("server/tune/{name}.json"), text)
+        let (origin, text) = crate::catalog::resolve("search space", name, &SPACES, "server/tune")?;
+        Self::from_json(&origin, &text)
     }
 
     /// The start in search coordinates.
