@@ -365,3 +365,56 @@ fn the_centre_of_mass_lies_within_the_cat() {
         );
     }
 }
+
+/// The default set walking at Psi 0.05 for `seconds` with substep `dt` (s), one substep:
+/// the support's position, and the deepest the toes sank into the ground in stance (m).
+fn walk_at(dt: f64, seconds: f64) -> (f64, f64) {
+    let params = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();
+    let toe_radius = params.body.toe_radius.value;
+    let mut sim = Simulation::with_dt(params, dt).unwrap();
+    sim.set_psi(0.05).unwrap();
+    let mut sink: f64 = 0.0;
+    while sim.time() < seconds - 1e-9 {
+        if (sim.time() - 0.05).abs() < dt / 2.0 {
+            sim.first_step(Leg::Left);
+        }
+        sim.step();
+        let o = sim.observe();
+        for l in o.legs.iter().filter(|l| l.contact) {
+            sink = sink.max(toe_radius - l.points[3][1]);
+        }
+    }
+    (sim.observe().support.x, sink)
+}
+
+#[test]
+fn the_ground_is_rigid_and_the_walk_converges_with_the_time_step() {
+    // A soft contact whose depth depends on the substep moves the touch sensor's lift-off
+    // with it (rapier's 60 Hz contact: 0.4-0.9 mm at dt 0.5 ms, 0.04 mm at 8 us), and the
+    // gait with it. The ground must stay rigid at every step length, and the walk must
+    // converge: halving dt from 1 ms to 0.125 ms, the distance walked in 2 s comes closer
+    // to the 62.5 us run's at every halving, and 0.5 ms and the default 0.25 ms are within 1 %.
+    let dts = [1.0, 0.5, 0.25, 0.125, 0.0625];
+    let runs: Vec<(f64, f64)> = dts.iter().map(|&ms| walk_at(ms * 1e-3, 2.0)).collect();
+    for (dt, (_, sink)) in dts.iter().zip(&runs) {
+        assert!(
+            *sink < 2e-5,
+            "dt {dt} ms: the toe sank {:.3} mm",
+            sink * 1e3
+        );
+    }
+    let x: Vec<f64> = runs.iter().map(|r| r.0).collect();
+    let reference = x[4];
+    assert!(reference > 0.3, "walked only {reference:.3} m in 2 s");
+    let off: Vec<f64> = x[..4]
+        .iter()
+        .map(|x| (x - reference).abs() / reference)
+        .collect();
+    assert!(
+        off.windows(2).all(|o| o[1] < o[0]),
+        "distances {x:.5?} do not converge"
+    );
+    for (dt, off) in dts[1..3].iter().zip(&off[1..3]) {
+        assert!(*off < 0.01, "dt {dt} ms is {:.2} % off", off * 100.0);
+    }
+}

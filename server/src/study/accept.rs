@@ -451,14 +451,13 @@ pub fn print_checks(params: &ParamSet, as_json: bool) -> Result<bool> {
 mod tests {
     use super::*;
 
-    /// The default set's acceptance, in CI: every check holds but the five it is known
+    /// The default set's acceptance, in CI: every check holds but the three it is known
     /// to fail (README, "The default set"), which are listed so that they stay visible.
     #[test]
     fn the_default_set_passes_all_but_its_known_failures() {
-        const KNOWN_FAILURES: [&str; 4] = [
+        const KNOWN_FAILURES: [&str; 3] = [
             "at most 0.15 m/s at Psi 0.05",
             "at least 0.80 m/s at Psi 0.45",
-            "abrupt Psi steps",
             "the toe leaves the ground within 30 ms",
         ];
         let set = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();

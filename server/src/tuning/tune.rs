@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 /// The shipped search spaces (`server/tune/`), embedded so `--space NAME` works from any
 /// folder.
-pub const SPACES: [(&str, &str); 6] = [
+pub const SPACES: [(&str, &str); 7] = [
     ("space", include_str!("../../tune/space.json")),
     ("space-walk", include_str!("../../tune/space-walk.json")),
     ("space-physio", include_str!("../../tune/space-physio.json")),
@@ -37,6 +37,10 @@ pub const SPACES: [(&str, &str); 6] = [
     (
         "space-physio4",
         include_str!("../../tune/space-physio4.json"),
+    ),
+    (
+        "space-physio5",
+        include_str!("../../tune/space-physio5.json"),
     ),
 ];
 
@@ -1510,7 +1514,7 @@ fn runs_table(s: &mut String, label: &str, e: &Evaluation) {
 #[derive(clap::Args)]
 pub struct TuneArgs {
     /// Search space (free parameters, bounds, objective): an embedded name (`space`,
-    /// `space-walk`, `space-physio`, `space-physio2`, `space-physio3`, `space-physio4`:
+    /// `space-walk`, `space-physio`, `space-physio2`, `space-physio3`, `space-physio4`, `space-physio5`:
     /// the files of server/tune/) or a JSON file; default `space-physio2`.
     #[arg(long, value_name = "NAME|FILE")]
     pub space: Option<String>,
