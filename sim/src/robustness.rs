@@ -129,6 +129,8 @@ pub fn push_cases(psis: &[f64], phases: usize, impulses: &[f64]) -> Vec<PushCase
 pub struct PsiStepResult {
     pub from: f64,
     pub to: f64,
+    /// When the step came (s).
+    pub t_step_s: f64,
     pub outcome: Outcome,
     /// Lag over the last half of the segment before and after the step.
     pub lag_before: Option<f64>,
@@ -166,6 +168,7 @@ pub fn psi_step(
     Ok(PsiStepResult {
         from,
         to,
+        t_step_s: t_step,
         outcome,
         lag_before,
         lag_after,

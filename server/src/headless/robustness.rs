@@ -24,6 +24,9 @@ pub struct RobustnessArgs {
     /// Psi values between which to step abruptly, both directions (5 s each side).
     #[arg(long, value_delimiter = ',', default_value = "0.05,0.25,0.45")]
     pub psi_steps: Vec<f64>,
+    /// Each Psi step at this many phases, spread evenly over one cycle.
+    #[arg(long, default_value_t = 8)]
+    pub psi_step_phases: usize,
     #[arg(long)]
     pub json: bool,
 }
@@ -44,6 +47,9 @@ pub fn main(a: RobustnessArgs) -> Result<()> {
     {
         bail!("impulse {j} N s is outside the accepted range");
     }
+    if !(1..=24).contains(&a.psi_step_phases) || !(1..=24).contains(&a.phases) {
+        bail!("--phases and --psi-step-phases must be in 1..=24");
+    }
     let (cases, results) = accept::push_scan(&params, None, &a.psi, a.phases, &a.impulses, 5.0)?;
     let no_cycle: Vec<f64> = {
         let settled: Vec<f64> = results.iter().flatten().map(|r| r.case.psi).collect();
@@ -54,7 +60,7 @@ pub fn main(a: RobustnessArgs) -> Result<()> {
             .collect()
     };
     let pushes: Vec<rb::PushResult> = results.into_iter().flatten().collect();
-    let steps = accept::psi_steps(&params, None, &a.psi_steps, 5.0, 5.0)?;
+    let steps = accept::psi_steps(&params, None, &a.psi_steps, 5.0, 5.0, a.psi_step_phases)?;
     let count = |outcomes: &mut dyn Iterator<Item = Outcome>| {
         let mut m = std::collections::BTreeMap::new();
         for o in outcomes {
@@ -85,9 +91,10 @@ pub fn main(a: RobustnessArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         for s in &steps {
             println!(
-                "  Psi {:.2} -> {:.2}: {:?}, lag {} -> {}, speed {:.3} -> {:.3} m/s",
+                "  Psi {:.2} -> {:.2} at {:.3} s: {:?}, lag {} -> {}, speed {:.3} -> {:.3} m/s",
                 s.from,
                 s.to,
+                s.t_step_s,
                 s.outcome,
                 opt(s.lag_before, 2),
                 opt(s.lag_after, 2),

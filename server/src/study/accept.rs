@@ -40,29 +40,43 @@ pub fn push_scan(
     Ok((cases, results))
 }
 
-/// Abrupt Psi steps between every two of `levels`, both ways, in parallel: `t_step` s at
-/// the first value, then `hold` s at the second.
+/// Abrupt Psi steps between every two of `levels`, both ways, in parallel: from the first
+/// value to the second at `phases` times spread evenly over one cycle of the first value's
+/// gait from `t_step` s on (one phase: at `t_step` itself), then `hold` s at the second.
 pub fn psi_steps(
     params: &ParamSet,
     dt: Option<f64>,
     levels: &[f64],
     t_step: f64,
     hold: f64,
+    phases: usize,
 ) -> Result<Vec<rb::PsiStepResult>> {
-    let pairs: Vec<(f64, f64)> = levels
+    let err = |e: felis_sim::ParamError| anyhow::anyhow!("{e}");
+    // The period of each level's gait; one that never settles is stepped at `t_step` only
+    // (every case of it then ends as that gait does).
+    let periods: Vec<f64> = if phases > 1 {
+        levels
+            .par_iter()
+            .map(|&p| rb::cycle(params, dt, p, t_step).map(|c| c.map_or(0.0, |c| c.1)))
+            .collect::<Result<_, _>>()
+            .map_err(err)?
+    } else {
+        vec![0.0; levels.len()]
+    };
+    let cases: Vec<(f64, f64, f64)> = levels
         .iter()
-        .flat_map(|&a| {
-            levels
-                .iter()
-                .filter(move |&&b| b != a)
-                .map(move |&b| (a, b))
+        .zip(&periods)
+        .flat_map(|(&a, &period)| {
+            levels.iter().filter(move |&&b| b != a).flat_map(move |&b| {
+                (0..phases).map(move |k| (a, b, t_step + period * k as f64 / phases as f64))
+            })
         })
         .collect();
-    pairs
+    cases
         .par_iter()
-        .map(|&(a, b)| rb::psi_step(params, dt, a, b, t_step, hold))
+        .map(|&(a, b, t)| rb::psi_step(params, dt, a, b, t, hold))
         .collect::<Result<_, _>>()
-        .map_err(|e| anyhow::anyhow!("{e}"))
+        .map_err(err)
 }
 
 /// One check: what was asked, what was measured, and whether it holds.
@@ -323,32 +337,60 @@ fn push_checks(params: &ParamSet) -> Result<[Check; 2]> {
     ])
 }
 
-/// Abrupt Psi steps.
+/// Phases of the cycle at which each abrupt Psi step is made.
+const PSI_STEP_PHASES: usize = 8;
+
+/// Abrupt Psi steps, each pair at [`PSI_STEP_PHASES`] phases of the cycle.
 fn psi_step_check(params: &ParamSet) -> Result<Check> {
-    let steps = psi_steps(params, None, &ACROSS, 10.0, 10.0)?;
+    let steps = psi_steps(params, None, &ACROSS, 10.0, 10.0, PSI_STEP_PHASES)?;
     let step_ok = |s: &rb::PsiStepResult| {
         !matches!(s.outcome, Outcome::Fell | Outcome::Stalled)
             && [s.lag_before, s.lag_after]
                 .iter()
                 .all(|l| l.is_some_and(|l| (l - 0.5).abs() <= 0.15))
     };
-    let lag = |l: Option<f64>| l.map_or("-".into(), |l| format!("{l:.2}"));
-    Ok(check(
-        "abrupt Psi steps between 0.05, 0.25, 0.45: no fall or stall, lag 0.5 +/- 0.15 in every segment",
-        steps
+    let lags = |l: &mut dyn Iterator<Item = Option<f64>>| {
+        let l: Vec<f64> = l.flatten().collect();
+        let (lo, hi) = l
             .iter()
-            .map(|s| {
-                format!(
-                    "{}->{}: {:?} lag {}->{}",
-                    s.from,
-                    s.to,
-                    s.outcome,
-                    lag(s.lag_before),
-                    lag(s.lag_after)
-                )
-            })
-            .collect::<Vec<_>>()
-            .join("; "),
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        match l.len() {
+            0 => "-".to_string(),
+            _ if hi - lo < 0.005 => format!("{lo:.2}"),
+            _ => format!("{lo:.2}-{hi:.2}"),
+        }
+    };
+    let per_pair: Vec<String> = steps
+        .chunks(PSI_STEP_PHASES)
+        .map(|c| {
+            let bad: Vec<String> = c
+                .iter()
+                .filter(|s| !step_ok(s))
+                .map(|s| format!("{:?} at {:.2} s", s.outcome, s.t_step_s))
+                .collect();
+            format!(
+                "{}->{}: {} of {} kept, lag {}->{}{}",
+                c[0].from,
+                c[0].to,
+                c.len() - bad.len(),
+                c.len(),
+                lags(&mut c.iter().map(|s| s.lag_before)),
+                lags(&mut c.iter().map(|s| s.lag_after)),
+                if bad.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", bad.join(", "))
+                }
+            )
+        })
+        .collect();
+    Ok(check(
+        format!(
+            "abrupt Psi steps between 0.05, 0.25, 0.45 at {PSI_STEP_PHASES} phases of the cycle: no fall or stall, lag 0.5 +/- 0.15 in every segment"
+        ),
+        per_pair.join("; "),
         steps.iter().all(step_ok),
     ))
 }
@@ -451,13 +493,14 @@ pub fn print_checks(params: &ParamSet, as_json: bool) -> Result<bool> {
 mod tests {
     use super::*;
 
-    /// The default set's acceptance, in CI: every check holds but the three it is known
+    /// The default set's acceptance, in CI: every check holds but the four it is known
     /// to fail (README, "The default set"), which are listed so that they stay visible.
     #[test]
     fn the_default_set_passes_all_but_its_known_failures() {
-        const KNOWN_FAILURES: [&str; 3] = [
+        const KNOWN_FAILURES: [&str; 4] = [
             "at most 0.15 m/s at Psi 0.05",
             "at least 0.80 m/s at Psi 0.45",
+            "abrupt Psi steps",
             "the toe leaves the ground within 30 ms",
         ];
         let set = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();

@@ -332,6 +332,9 @@ pub struct Objective {
     /// `felis accept` steps at 10 s and holds 10 s.
     pub psi_step_at_s: f64,
     pub psi_step_hold_s: f64,
+    /// Each Psi step at this many phases, spread evenly over one cycle from
+    /// `psi_step_at_s` (1: at `psi_step_at_s` only, as the earlier spaces had it).
+    pub psi_step_phases: usize,
     /// Runs above the speed range that count for `fall` only (no fall or stall there).
     pub high_psi: Vec<f64>,
     pub weights: Weights,
@@ -371,6 +374,7 @@ impl Default for Objective {
             psi_steps: vec![0.05, 0.25, 0.45],
             psi_step_at_s: 5.0,
             psi_step_hold_s: 5.0,
+            psi_step_phases: 1,
             high_psi: Vec::new(),
             weights: Weights::default(),
         }
@@ -484,6 +488,9 @@ impl Objective {
             if !(v.is_finite() && v > 0.0 && v <= 60.0) {
                 return bad(name, "must be in (0, 60] s");
             }
+        }
+        if !(1..=24).contains(&self.psi_step_phases) {
+            return bad("psi_step_phases", "must be in 1..=24");
         }
         if let Some(Err(e)) = self.dt_s.map(felis_sim::sim::check_dt) {
             return bad("dt_s", &e);
@@ -810,6 +817,7 @@ pub fn evaluate(params: &ParamSet, o: &Objective) -> Result<Evaluation> {
             &o.psi_steps,
             o.psi_step_at_s,
             o.psi_step_hold_s,
+            o.psi_step_phases,
         )?
         .into_iter()
         .map(|r| r.outcome)
@@ -1713,6 +1721,7 @@ mod tests {
             (r#"{"objective": {"psi": [0.3, 0.1]}, "free": []}"#.to_string(), "s.json: objective.psi: values must increase"),
             (r#"{"objective": {"weights": {"fall": -1}}, "free": []}"#.to_string(), "s.json: objective.weights.fall: must be >= 0"),
             (r#"{"objective": {"psi_step_hold_s": 0}, "free": []}"#.to_string(), "s.json: objective.psi_step_hold_s: must be in (0, 60] s"),
+            (r#"{"objective": {"psi_step_phases": 0}, "free": []}"#.to_string(), "s.json: objective.psi_step_phases: must be in 1..=24"),
             ("{not json".to_string(), "s.json: invalid JSON"),
         ];
         for (text, want) in cases {
