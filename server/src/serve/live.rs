@@ -217,7 +217,8 @@ pub struct Perturbation {
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Metrics {
     pub t: f64,
-    /// Figures over the whole run after the first 2 s.
+    /// Figures over the whole run after the first 2 s (from the start until the run is
+    /// longer than that).
     pub since_s: f64,
     pub speed_m_s: f64,
     pub phase_lag: Option<f64>,
@@ -297,7 +298,7 @@ impl Session {
                 psi_schedule: vec![(0.0, self.psi)],
                 psi_ramp_s: 0.0,
                 duration_s,
-                warmup_s: if duration_s > METRICS_SINCE_S { METRICS_SINCE_S } else { 0.0 },
+                warmup_s: metrics_since(duration_s),
                 first_leg: Leg::Left,
                 first_step_at_s: None,
                 perturbations: Vec::new(),
@@ -382,6 +383,16 @@ pub const DEFAULT_MIN_FREE_BYTES: u64 = 64 << 20;
 
 const RECENT: usize = 8;
 const METRICS_SINCE_S: f64 = 2.0;
+
+/// Where the metrics' window starts at time `t`: [`METRICS_SINCE_S`], or the start while the
+/// run is not longer than that. One rule for the live metrics and the session's replay.
+fn metrics_since(t: f64) -> f64 {
+    if t > METRICS_SINCE_S {
+        METRICS_SINCE_S
+    } else {
+        0.0
+    }
+}
 /// Snapshots are published at most this often (wall time).
 const PUBLISH_EVERY: Duration = Duration::from_millis(10);
 
@@ -407,7 +418,7 @@ fn snapshot(lp: &Loop) -> Snapshot {
     let sim = &lp.sim;
     let o = sim.observe();
     let g = sim.gait();
-    let f = experiment::figures(sim, METRICS_SINCE_S.min(sim.time()), sim.time());
+    let f = experiment::figures(sim, metrics_since(sim.time()), sim.time());
     let recent = |l: usize| {
         let s = g.steps(l);
         s[s.len().saturating_sub(RECENT)..].to_vec()
@@ -448,7 +459,7 @@ fn snapshot(lp: &Loop) -> Snapshot {
         session: lp.session.clone(),
         metrics: Metrics {
             t: o.t,
-            since_s: METRICS_SINCE_S,
+            since_s: metrics_since(o.t),
             speed_m_s: f.speed_m_s,
             phase_lag: f.phase_lag,
             legs: Legs {
@@ -1009,6 +1020,8 @@ mod tests {
         lp.apply(Command::SetRate(Rate::Factor(2.0))).unwrap();
         lp.advance(2777, &events);
         assert!(lp.sim.gait().steps(0).len() > 4, "it walks");
+        // Under METRICS_SINCE_S the figures are over the whole run, then from it on.
+        assert!(lp.sim.time() < METRICS_SINCE_S);
         assert_replays(&lp);
         // After a reset to an inline set, the session starts again from it.
         let overlay = r#"{"name": "softer", "description": "d", "base": "tuned", "overrides": {"body.joints.damping": {"value": 0.03, "source": "gap"}}}"#;
@@ -1024,7 +1037,8 @@ mod tests {
                 ramp_s: 1.0,
             },
         );
-        lp.advance(2500, &events);
+        lp.advance(6500, &events);
+        assert!(lp.sim.time() > METRICS_SINCE_S, "{:?}", lp.sim.status());
         assert!(matches!(
             lp.session.experiment(lp.sim.step_count()).unwrap().params,
             ParamsSource::Inline(_)
