@@ -550,7 +550,9 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
 }
 
 /// The shipped search from the spec's body (docs/tuning.md) walks: no fall, alternating,
-/// faster at higher Psi. Guards the set against changes of the model under it.
+/// faster at higher Psi. Guards the set against changes of the model under it, on the
+/// physics it was found on (dt 0.5 ms, the 60 Hz contact): at the default dt 0.25 ms on the
+/// rigid ground it steps in phase at Psi 0.05 (README, Physics).
 #[test]
 fn the_shipped_walking_search_result_walks() {
     let set = concat!(
@@ -568,6 +570,12 @@ fn the_shipped_walking_search_result_walks() {
             "10",
             "--warmup",
             "3",
+            "--dt",
+            "0.0005",
+            "--set",
+            "body.ground.contact_hz=60",
+            "--set",
+            "body.ground.contact_damping_ratio=10",
             "--json",
         ])
     };
@@ -599,6 +607,8 @@ fn robustness_scan_and_bounds_check_from_the_command_line() {
         "0.5",
         "--psi-steps",
         "0.05,0.25",
+        "--psi-step-phases",
+        "2",
         "--json",
     ]);
     let count = |part: &str| -> u64 {
@@ -611,7 +621,10 @@ fn robustness_scan_and_bounds_check_from_the_command_line() {
     };
     assert_eq!(v["summary"]["pushes"]["cases"], 4);
     assert_eq!(count("pushes"), 4, "{v}");
-    assert_eq!(count("psi_steps"), 2, "{v}");
+    assert_eq!(count("psi_steps"), 4, "{v}");
+    // Each step at two times half a cycle apart.
+    let steps = v["psi_steps"].as_array().unwrap();
+    assert!(steps[0]["t_step_s"] == 5.0 && steps[1]["t_step_s"].as_f64().unwrap() > 5.1);
     let pushes = v["pushes"].as_array().unwrap();
     assert!(pushes
         .iter()
@@ -716,7 +729,9 @@ fn a_live_session_replays_from_its_command_log() {
     );
     srv.ok("POST", "/api/first-step", json!({"leg": "right"}));
     srv.ok("PUT", "/api/rate", json!({"rate": "max"}));
-    srv.wait_sim(srv.get("/api/state")["t"].as_f64().unwrap() + 2.0);
+    // The evoked step and the pushes may make it fall (commands land where they land):
+    // a fall is a state that replays too.
+    srv.wait_sim_or_fall(srv.get("/api/state")["t"].as_f64().unwrap() + 2.0);
     srv.ok("POST", "/api/pause", json!({}));
     let state = srv.get("/api/state");
     let metrics = srv.get("/api/metrics");

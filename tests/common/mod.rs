@@ -73,10 +73,19 @@ impl Server {
 
     /// Wait until simulated time passes `t` (s).
     pub fn wait_sim(&self, t: f64) -> Value {
+        self.wait_until(t, false)
+    }
+
+    /// Wait until simulated time passes `t` (s) or the model has fallen.
+    pub fn wait_sim_or_fall(&self, t: f64) -> Value {
+        self.wait_until(t, true)
+    }
+
+    fn wait_until(&self, t: f64, or_fall: bool) -> Value {
         let start = Instant::now();
         loop {
             let s = self.get("/api/state");
-            if s["t"].as_f64().unwrap() >= t {
+            if s["t"].as_f64().unwrap() >= t || (or_fall && s["fallen"] == true) {
                 return s;
             }
             assert!(
