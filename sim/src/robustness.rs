@@ -10,6 +10,8 @@ use serde::Serialize;
 /// How long after a push the legs have to be back in alternation (s), and over how long a
 /// window the lag is then measured (s).
 pub const RECOVER_S: f64 = 3.0;
+/// The most phases of one cycle a scan (pushes or Psi steps) spreads its cases over.
+pub const MAX_PHASES: usize = 24;
 pub const LAG_WINDOW_S: f64 = 2.0;
 pub use crate::study::LAG_TOLERANCE;
 

@@ -371,19 +371,18 @@ fn the_centre_of_mass_lies_within_the_cat() {
 fn walk_at(dt: f64, seconds: f64) -> (f64, f64) {
     let params = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();
     let toe_radius = params.body.toe_radius.value;
-    let mut sim = Simulation::with_dt(params, dt).unwrap();
-    sim.set_psi(0.05).unwrap();
     let mut sink: f64 = 0.0;
-    while sim.time() < seconds - 1e-9 {
-        if (sim.time() - 0.05).abs() < dt / 2.0 {
-            sim.first_step(Leg::Left);
-        }
-        sim.step();
-        let o = sim.observe();
-        for l in o.legs.iter().filter(|l| l.contact) {
-            sink = sink.max(toe_radius - l.points[3][1]);
-        }
-    }
+    let (sim, _) = experiment::run(
+        params,
+        Some(dt),
+        &Protocol::constant(0.05, seconds),
+        |sim, _| {
+            for l in sim.observe().legs.iter().filter(|l| l.contact) {
+                sink = sink.max(toe_radius - l.points[3][1]);
+            }
+        },
+    )
+    .unwrap();
     (sim.observe().support.x, sink)
 }
 

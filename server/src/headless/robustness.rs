@@ -47,8 +47,12 @@ pub fn main(a: RobustnessArgs) -> Result<()> {
     {
         bail!("impulse {j} N s is outside the accepted range");
     }
-    if !(1..=24).contains(&a.psi_step_phases) || !(1..=24).contains(&a.phases) {
-        bail!("--phases and --psi-step-phases must be in 1..=24");
+    let phases_ok = |n: usize| (1..=rb::MAX_PHASES).contains(&n);
+    if !phases_ok(a.psi_step_phases) || !phases_ok(a.phases) {
+        bail!(
+            "--phases and --psi-step-phases must be in 1..={}",
+            rb::MAX_PHASES
+        );
     }
     let (cases, results) = accept::push_scan(&params, None, &a.psi, a.phases, &a.impulses, 5.0)?;
     let no_cycle: Vec<f64> = {

@@ -21,11 +21,10 @@ pub fn push_scan(
     impulses: &[f64],
     settle_s: f64,
 ) -> Result<(Vec<rb::PushCase>, Vec<Option<rb::PushResult>>)> {
-    let err = |e: felis_sim::ParamError| anyhow::anyhow!("{e}");
     let cycles: Vec<Option<(f64, f64)>> = psis
         .par_iter()
-        .map(|&p| rb::cycle(params, dt, p, settle_s).map_err(err))
-        .collect::<Result<_>>()?;
+        .map(|&p| rb::cycle(params, dt, p, settle_s))
+        .collect::<Result<_, _>>()?;
     let cases = rb::push_cases(psis, phases, impulses);
     let results = cases
         .par_iter()
@@ -34,9 +33,8 @@ pub fn push_scan(
             cycles[i]
                 .map(|(t0, period)| rb::push(params, dt, *c, t0 + c.phase * period))
                 .transpose()
-                .map_err(err)
         })
-        .collect::<Result<_>>()?;
+        .collect::<Result<_, _>>()?;
     Ok((cases, results))
 }
 
@@ -51,15 +49,13 @@ pub fn psi_steps(
     hold: f64,
     phases: usize,
 ) -> Result<Vec<rb::PsiStepResult>> {
-    let err = |e: felis_sim::ParamError| anyhow::anyhow!("{e}");
     // The period of each level's gait; one that never settles is stepped at `t_step` only
     // (every case of it then ends as that gait does).
     let periods: Vec<f64> = if phases > 1 {
         levels
             .par_iter()
             .map(|&p| rb::cycle(params, dt, p, t_step).map(|c| c.map_or(0.0, |c| c.1)))
-            .collect::<Result<_, _>>()
-            .map_err(err)?
+            .collect::<Result<_, _>>()?
     } else {
         vec![0.0; levels.len()]
     };
@@ -72,11 +68,10 @@ pub fn psi_steps(
             })
         })
         .collect();
-    cases
+    Ok(cases
         .par_iter()
         .map(|&(a, b, t)| rb::psi_step(params, dt, a, b, t, hold))
-        .collect::<Result<_, _>>()
-        .map_err(err)
+        .collect::<Result<_, _>>()?)
 }
 
 /// One check: what was asked, what was measured, and whether it holds.

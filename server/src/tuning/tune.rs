@@ -489,8 +489,11 @@ impl Objective {
                 return bad(name, "must be in (0, 60] s");
             }
         }
-        if !(1..=24).contains(&self.psi_step_phases) {
-            return bad("psi_step_phases", "must be in 1..=24");
+        if !(1..=robustness::MAX_PHASES).contains(&self.psi_step_phases) {
+            return Err((
+                "psi_step_phases".into(),
+                format!("must be in 1..={}", robustness::MAX_PHASES),
+            ));
         }
         if let Some(Err(e)) = self.dt_s.map(felis_sim::sim::check_dt) {
             return bad("dt_s", &e);
