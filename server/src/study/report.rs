@@ -777,8 +777,9 @@ pub struct Finding {
 
 /// The objective terms each shipped set was searched with, and the search: `swing_floor`
 /// and `aep_floor` are the step-quality terms (swing >= 0.12 s, AEP >= +2 cm), `cat` the
-/// Halbertsma fits (and `short_period`, its shortest cycle), `swing_height` the toe's
-/// height at the swing's peak. Only terms that bear on a finding, or on held-out data,
+/// Halbertsma fits (and `short_period`, its shortest cycle), `clearance` the toe on the
+/// ground in the flexor phase (which sets the lift-off), `swing_height` the toe's height at
+/// the swing's peak. Only terms that bear on a finding, or on held-out data,
 /// are listed. docs/tuning.md and each set's search report.
 const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
     (
@@ -788,6 +789,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
             "alternation",
             "speed",
             "monotonic",
+            "clearance",
             "swing_floor",
             "aep_floor",
         ],
@@ -799,6 +801,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
             "alternation",
             "speed",
             "monotonic",
+            "clearance",
             "swing_floor",
             "aep_floor",
             "cat",
@@ -811,6 +814,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
             "alternation",
             "speed",
             "monotonic",
+            "clearance",
             "swing_floor",
             "aep_floor",
             "cat",
@@ -824,6 +828,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
             "alternation",
             "speed",
             "monotonic",
+            "clearance",
             "robustness",
             "psi_steps",
         ],
@@ -835,6 +840,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
             "alternation",
             "speed",
             "monotonic",
+            "clearance",
             "robustness",
             "psi_steps",
             "swing_height",
@@ -849,18 +855,22 @@ fn search_objectives_text() -> String {
         .map(|(set, search, parts)| format!("`{set}` ({search}): {}", parts.join(", ")))
         .collect();
     format!(
-        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), and the toe's swing height for `physio-p3` (`swing_height`); no search of the `physio` sets weighs the study's trends or cat data. The searches that made no shipped set weigh the objective of server/tune/space-physio2.json too, `swing_height` included: the relaxation study's (docs/relaxation/*.json, docs/relaxation.md) and the fourth and fifth physiological searches (server/tune/space-physio4.json and space-physio5.json, which also weigh `clearance` and `psi_steps` more, the fifth its Psi steps at 4 phases of the cycle); a set from any of them has its toe's swing height fitted.\n",
+        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), the toe's swing height for `physio-p3` (`swing_height`), and for every set the toe's time on the ground in the flexor phase, which sets the lift-off (`clearance`); no search of the `physio` sets weighs the study's trends or cat data. The searches that made no shipped set weigh the objective of server/tune/space-physio2.json too, `swing_height` included: the relaxation study's (docs/relaxation/*.json, docs/relaxation.md) and the fourth and fifth physiological searches (server/tune/space-physio4.json and space-physio5.json, which also weigh `clearance` and `psi_steps` more, the fifth its Psi steps at 4 phases of the cycle); a set from any of them has its toe's swing height and lift-off fitted.\n",
         sets.join("; ")
     )
 }
 
 /// Whether a finding was fitted by the search that made `set`, or emerged (held out).
 pub fn basis(set: &str, f: &Finding) -> String {
+    fitted_by(set, f.bears_on)
+}
+
+/// Whether the search that made `set` fitted any of the objective terms `bears_on`.
+fn fitted_by(set: &str, bears_on: &[&str]) -> String {
     let Some((_, _, parts)) = SEARCH_OBJECTIVES.iter().find(|(n, _, _)| *n == set) else {
         return "unknown (no record of the search that made this set)".into();
     };
-    let fitted: Vec<&str> = f
-        .bears_on
+    let fitted: Vec<&str> = bears_on
         .iter()
         .copied()
         .filter(|p| parts.contains(p))
@@ -1489,9 +1499,14 @@ fn md_sweep(m: &mut String, r: &Results) {
 
 /// Joint-limit shares, peak forces and the swing's lift-off and clearance per Psi.
 fn md_mechanics(m: &mut String, sweep: &[Run]) {
+    let set = sweep.first().map_or("", |x| x.report.params.as_str());
+    let (lift, height) = (
+        fitted_by(set, &["clearance"]),
+        fitted_by(set, &["swing_height"]),
+    );
     let _ = writeln!(
         m,
-        "\nMechanics over the same window (`mechanics` in the JSON): the joint-limit torque impulse as a share of the muscle torque impulse, per joint, and the largest force / fmax with its muscle. A stance leg that stands on its joint stop, rather than on its muscles, shows here. The swing: lift-off after the NPG's switch to F, and the toe's highest point above the ground in the swing (means over both legs' steps).\n\n| Psi | hip limit share | knee limit share | ankle limit share | peak force / fmax | lift-off after F onset (ms) | toe clearance (cm) |\n|---|---|---|---|---|---|---|"
+        "\nMechanics over the same window (`mechanics` in the JSON): the joint-limit torque impulse as a share of the muscle torque impulse, per joint, and the largest force / fmax with its muscle. A stance leg that stands on its joint stop, rather than on its muscles, shows here. The swing: lift-off after the NPG's switch to F, and the toe's highest point above the ground in the swing (means over both legs' steps). For `{set}` the lift-off is {lift} and the toe clearance {height}.\n\n| Psi | hip limit share | knee limit share | ankle limit share | peak force / fmax | lift-off after F onset (ms) | toe clearance (cm) |\n|---|---|---|---|---|---|---|"
     );
     for run in sweep {
         let mech = &run.report.mechanics;
