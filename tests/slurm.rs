@@ -15,14 +15,22 @@ fn slurm_conf() -> String {
         let dir = std::env::var("FELIS_SLURM_DIR").unwrap_or_else(|_| "/tmp/felis-slurm".into());
         format!("{dir}/slurm.conf")
     });
+    // The tests run side by side, so the node may be busy with another test's tasks: any
+    // state that takes jobs will do (sinfo's short states, with flags such as `*` cut).
     let ok = Command::new("sinfo")
         .args(["-h", "-o", "%t"])
         .env("SLURM_CONF", &conf)
         .output()
-        .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("idle"));
+        .is_ok_and(|o| {
+            o.status.success()
+                && String::from_utf8_lossy(&o.stdout).lines().any(|state| {
+                    let state = state.trim_end_matches(|c: char| !c.is_ascii_alphabetic());
+                    ["idle", "mix", "alloc", "comp"].contains(&state)
+                })
+        });
     assert!(
         ok,
-        "no idle Slurm node with SLURM_CONF={conf}: start the one-node cluster with \
+        "no Slurm node up with SLURM_CONF={conf}: start the one-node cluster with \
          `bash tests/slurm/cluster.sh start` (as root, after `apt-get install slurm-wlm munge`; \
          .ci/run does both)"
     );

@@ -26,9 +26,17 @@ pub struct Mechanics {
     /// Per muscle: the shortest and longest normalised fibre length x seen (None before
     /// the first step of the window).
     length: [Option<(f64, f64)>; 7],
-    /// Per phase switched to (E, F): the sums of x_IP and x_AB at the switches, and how
-    /// many.
-    switches: [(f64, f64, usize); 2],
+    /// Per phase switched to (E, F).
+    switches: [SwitchSums; 2],
+}
+
+/// Sums over one phase's switches.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct SwitchSums {
+    x_ip: f64,
+    x_ab: f64,
+    count: usize,
+    sole_support: usize,
 }
 
 /// What the NPG's hip sensors (Table 3: PF of E on x_IP, PF and NF of F on x_AB) read at
@@ -40,6 +48,10 @@ pub struct SwitchSensors {
     /// Mean x_IP and x_AB at the switch (optimal lengths); null without a switch.
     pub ip_length: Option<f64>,
     pub ab_length: Option<f64>,
+    /// Switches made while the other foot was off the ground. For the switch to F: stances
+    /// that ended while the leg still carried the body alone, where musculoskeletal.md s3
+    /// has Sol's force (NF of E) fall below its threshold only as the leg unloads.
+    pub sole_support: usize,
 }
 
 /// What one leg feeds the sums in one step.
@@ -129,10 +141,14 @@ impl Mechanics {
         }
     }
 
-    /// A leg's NPG switched to `to`, with x_IP and x_AB (normalised lengths) at the switch.
-    pub fn add_switch(&mut self, to: Phase, x_ip: f64, x_ab: f64) {
+    /// A leg's NPG switched to `to`, with x_IP and x_AB (normalised lengths) at the switch
+    /// and whether the other leg's foot was on the ground.
+    pub fn add_switch(&mut self, to: Phase, x_ip: f64, x_ab: f64, other_down: bool) {
         let s = &mut self.switches[to as usize];
-        *s = (s.0 + x_ip, s.1 + x_ab, s.2 + 1);
+        s.x_ip += x_ip;
+        s.x_ab += x_ab;
+        s.count += 1;
+        s.sole_support += usize::from(!other_down);
     }
 
     /// The step is over (time accounting, once per step for both legs).
@@ -187,12 +203,13 @@ impl Mechanics {
             })
             .collect();
         let switch = |to: Phase| {
-            let (ip, ab, n) = self.switches[to as usize];
-            let mean = |sum: f64| (n > 0).then(|| sum / n as f64);
+            let s = self.switches[to as usize];
+            let mean = |sum: f64| (s.count > 0).then(|| sum / s.count as f64);
             SwitchSensors {
-                switches: n,
-                ip_length: mean(ip),
-                ab_length: mean(ab),
+                switches: s.count,
+                ip_length: mean(s.x_ip),
+                ab_length: mean(s.x_ab),
+                sole_support: s.sole_support,
             }
         };
         let mut r = MechanicsReport {
@@ -264,9 +281,9 @@ mod tests {
         assert_eq!(m.report().min_length, None);
         assert_eq!(m.report().joints["hip"].range_deg, None);
         assert_eq!(m.report().switch_to_f.ip_length, None);
-        m.add_switch(Phase::F, 1.0, 0.5);
-        m.add_switch(Phase::F, 0.8, 0.7);
-        m.add_switch(Phase::E, 0.6, 0.9);
+        m.add_switch(Phase::F, 1.0, 0.5, true);
+        m.add_switch(Phase::F, 0.8, 0.7, false);
+        m.add_switch(Phase::E, 0.6, 0.9, true);
         let x = [1.0, 0.9, 1.1, 0.8, 1.0, 1.0, 1.0];
         m.add_leg(
             0.1,
@@ -309,6 +326,10 @@ mod tests {
         assert_eq!(r.worst_limit_share, 0.25);
         assert_eq!(r.worst_force_over_fmax, 1.2);
         assert_eq!(r.switch_to_f.switches, 2);
+        assert_eq!(
+            (r.switch_to_f.sole_support, r.switch_to_e.sole_support),
+            (1, 0)
+        );
         assert!((r.switch_to_f.ip_length.unwrap() - 0.9).abs() < 1e-12);
         assert!((r.switch_to_f.ab_length.unwrap() - 0.6).abs() < 1e-12);
         assert_eq!(

@@ -658,8 +658,13 @@ impl Simulation {
                     self.gait.flexor_onset(l, t);
                 }
                 let x = self.last[l].map(|m| m.x);
-                self.mechanics
-                    .add_switch(phase, x[Muscle::IP.index()], x[Muscle::AB.index()]);
+                let other_down = self.body.contact(1 - l);
+                self.mechanics.add_switch(
+                    phase,
+                    x[Muscle::IP.index()],
+                    x[Muscle::AB.index()],
+                    other_down,
+                );
                 self.events.push(Event::Phase { leg, t, phase });
             }
         }

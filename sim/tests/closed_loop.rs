@@ -480,3 +480,25 @@ fn a_scans_branches_give_each_cases_own_run() {
         assert_eq!(format!("{:?}", b.finish()), format!("{alone:?}"));
     }
 }
+
+#[test]
+fn a_stance_that_ends_under_load_is_counted() {
+    // Walking, a stance ends in double support. The default set's abrupt drop of Psi from
+    // 0.45 to 0.05 at 10.07 s (README, "Why the drop stalls") ends one at 10.11 s while
+    // the other leg swings: Sol's force fell below NF of E's 5 N under load.
+    let mut sim =
+        Simulation::new(ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap()).unwrap();
+    sim.set_psi(0.45).unwrap();
+    sim.first_step(Leg::Left);
+    assert!(sim.run_until(5.0));
+    sim.start_mechanics();
+    assert!(sim.run_until(10.07));
+    let walking = sim.mechanics().switch_to_f;
+    assert!(walking.switches >= 12, "{walking:?}");
+    assert_eq!(walking.sole_support, 0, "{walking:?}");
+    sim.start_mechanics();
+    sim.set_psi(0.05).unwrap();
+    sim.run_until(10.3);
+    let dropped = sim.mechanics().switch_to_f;
+    assert!(dropped.sole_support >= 1, "{dropped:?}");
+}

@@ -1557,7 +1557,7 @@ fn md_sensors(m: &mut String, set: &ParamSet, sweep: &[Run]) {
     let near = felis_sim::study::AEP_SENSOR_NEAR;
     let _ = writeln!(
         m,
-        "\nThe NPG's hip sensors where it switches phase (`mechanics.switch_to_e`, `switch_to_f`; means over both legs' switches). Table 3 makes PF of E on x_IP a sensor of PEP proximity and NF of F on x_AB the one that ends the swing at the AEP; musculoskeletal.md s3 states what that asks of the body: x_AB reaches 0.9 near the anterior extreme, x_IP exceeds 0.8 and approaches 1.0 near the posterior one. Read here as: when the swing ends, x_IP below its threshold (a PEP sensor on at the AEP signals nothing) and x_AB within {near} above its own; when the stance ends, x_IP at or above its threshold (`felis accept` checks it; `kept` per Psi).\n\n| Psi | x_IP when the swing ends | x_AB when the swing ends | x_IP when the stance ends | kept |\n|---|---|---|---|---|"
+        "\nThe NPG's hip sensors where it switches phase (`mechanics.switch_to_e`, `switch_to_f`; means over both legs' switches). Table 3 makes PF of E on x_IP a sensor of PEP proximity and NF of F on x_AB the one that ends the swing at the AEP; musculoskeletal.md s3 states what that asks of the body: x_AB reaches 0.9 near the anterior extreme, x_IP exceeds 0.8 and approaches 1.0 near the posterior one. Read here as: when the swing ends, x_IP below its threshold (a PEP sensor on at the AEP signals nothing) and x_AB within {near} above its own; when the stance ends, x_IP at or above its threshold (`felis accept` checks it; `kept` per Psi). The last column counts the stances that ended while the other foot was off the ground (`sole_support`): with the PEP sensor on, a stance ends when Sol's force (NF of E) falls below its threshold, which s3 has happen only as the leg unloads.\n\n| Psi | x_IP when the swing ends | x_AB when the swing ends | x_IP when the stance ends | kept | stances ended as the only support |\n|---|---|---|---|---|---|"
     );
     let opt = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
     for run in sweep {
@@ -1565,12 +1565,14 @@ fn md_sensors(m: &mut String, set: &ParamSet, sweep: &[Run]) {
         let kept = felis_sim::study::sensors_kept(set, mech);
         let _ = writeln!(
             m,
-            "| {:.2} | {} | {} | {} | {} |",
+            "| {:.2} | {} | {} | {} | {} | {} of {} |",
             run.report.psi,
             opt(mech.switch_to_e.ip_length),
             opt(mech.switch_to_e.ab_length),
             opt(mech.switch_to_f.ip_length),
             if kept { "yes" } else { "no" },
+            mech.switch_to_f.sole_support,
+            mech.switch_to_f.switches,
         );
     }
 }
