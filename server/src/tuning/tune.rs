@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 /// The shipped search spaces (`server/tune/`), embedded so `--space NAME` works from any
 /// folder.
-pub const SPACES: [(&str, &str); 10] = [
+pub const SPACES: [(&str, &str); 11] = [
     ("space", include_str!("../../tune/space.json")),
     ("space-walk", include_str!("../../tune/space-walk.json")),
     ("space-physio", include_str!("../../tune/space-physio.json")),
@@ -53,6 +53,10 @@ pub const SPACES: [(&str, &str); 10] = [
     (
         "space-physio8",
         include_str!("../../tune/space-physio8.json"),
+    ),
+    (
+        "space-physio9",
+        include_str!("../../tune/space-physio9.json"),
     ),
 ];
 
@@ -1578,7 +1582,7 @@ fn runs_table(s: &mut String, label: &str, e: &Evaluation) {
 pub struct TuneArgs {
     /// Search space (free parameters, bounds, objective): an embedded name (`space`,
     /// `space-walk`, `space-physio`, `space-physio2`, `space-physio3`, `space-physio4`, `space-physio5`, `space-physio6`, `space-physio7`,
-    /// `space-physio8`:
+    /// `space-physio8`, `space-physio9`:
     /// the files of server/tune/) or a JSON file; default `space-physio2`.
     #[arg(long, value_name = "NAME|FILE")]
     pub space: Option<String>,
