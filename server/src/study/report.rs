@@ -848,7 +848,7 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
 ];
 
 /// What each shipped set's search fitted, for results.md.
-fn search_objectives_text() -> String {
+pub(crate) fn search_objectives_text() -> String {
     let sets: Vec<String> = SEARCH_OBJECTIVES
         .iter()
         .map(|(set, search, parts)| format!("`{set}` ({search}): {}", parts.join(", ")))

@@ -1650,6 +1650,26 @@ mod tests {
         }
     }
 
+    /// results.md names its held-out spaces by hand: every shipped space whose objective
+    /// weighs cat data or the toe's swing height must be among them, by file name.
+    #[test]
+    fn results_name_every_space_that_weighs_a_held_out_quantity() {
+        let text = crate::study::report::search_objectives_text();
+        for (name, _) in SPACES {
+            let w = &Space::load(Some(name)).unwrap().objective.weights;
+            if w[Part::Cat] > 0.0 || w[Part::SwingHeight] > 0.0 {
+                let file = format!("{name}.json");
+                assert!(
+                    text.match_indices(&file).any(|(i, _)| {
+                        !text[..i].ends_with('-')
+                            && !text[..i].ends_with(|c: char| c.is_alphanumeric())
+                    }),
+                    "results.md's held-out text does not name {file}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn every_shipped_space_loads_by_name_as_from_its_file() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tune");
