@@ -369,11 +369,14 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("physio-p1", include_str!("../params/physio-p1.json")),
     // Its refinement (params/physio-p3.json, an overlay on physio-p1; a copy likewise).
     ("physio-p3", include_str!("../params/physio-p3.json")),
+    // physio-p3 refined for abrupt Psi steps and pushes at Psi 0.45 (params/physio-p9.json,
+    // an overlay on physio-p3; a copy likewise).
+    ("physio-p9", include_str!("../params/physio-p9.json")),
     ("oscillator", include_str!("../params/oscillator.json")),
 ];
 
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).
-pub const DEFAULT_SET: &str = "physio-p3";
+pub const DEFAULT_SET: &str = "physio-p9";
 
 /// FNV-1a (64 bit) of a text, as 16 hex digits: a short, stable fingerprint of a file or a
 /// parameter set (not a cryptographic hash).

@@ -1742,7 +1742,7 @@ mod tests {
     #[test]
     fn the_embedded_default_is_the_shipped_search_result() {
         // sim/params/physio-p*.json are copies of the searches' outputs in docs/searches/.
-        for name in ["physio-p1", "physio-p3"] {
+        for name in ["physio-p1", "physio-p3", "physio-p9"] {
             let shipped = format!(
                 "{}/../docs/searches/{name}.json",
                 env!("CARGO_MANIFEST_DIR")
@@ -1754,7 +1754,7 @@ mod tests {
                 "{name}"
             );
         }
-        assert_eq!(felis_sim::params::DEFAULT_SET, "physio-p3");
+        assert_eq!(felis_sim::params::DEFAULT_SET, "physio-p9");
     }
 
     #[test]
