@@ -304,7 +304,9 @@ fn api_fuzz_conforms_to_its_openapi_document() {
     let out = Command::new("schemathesis")
         .args(["--no-color", "--config-file", config, "run"])
         .arg(format!("{}/api/openapi.json", srv.base))
-        .args(["--max-examples", "15", "--max-time", "40", "--seed", "1"])
+        // A fixed number of cases, no time budget: the run must not depend on the load
+        // (tests/schemathesis.toml).
+        .args(["--max-examples", "50", "--seed", "1"])
         .current_dir(&dir)
         .output()
         .unwrap_or_else(|e| {
