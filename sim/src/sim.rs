@@ -550,8 +550,20 @@ impl Simulation {
             return &self.events;
         }
         if let Some(r) = &self.ramp {
-            let s = ((self.t - r.t0) / (r.t1 - r.t0)).clamp(0.0, 1.0);
-            self.psi = r.from + (r.to - r.from) * s;
+            // A ramp too short to move the clock (t + ramp_s == t) is a step: 0 / 0 would
+            // give Psi NaN for one step.
+            let span = r.t1 - r.t0;
+            let s = if span > 0.0 {
+                ((self.t - r.t0) / span).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            // The ramp's end is exactly its target.
+            self.psi = if s >= 1.0 {
+                r.to
+            } else {
+                r.from + (r.to - r.from) * s
+            };
             if s >= 1.0 {
                 self.ramp = None;
             }
@@ -848,6 +860,26 @@ mod tests {
             })
         );
         assert_eq!(BodyPart::parse("right/tail"), None);
+    }
+
+    #[test]
+    fn a_ramp_too_short_for_the_clock_is_a_step() {
+        // Found by the API fuzz test: POST /api/psi with ramp_s 1e-300 once t > 0 gave
+        // t1 == t0, and Psi NaN for one step.
+        let mut sim =
+            Simulation::new(ParamSet::named(crate::params::DEFAULT_SET).unwrap()).unwrap();
+        sim.first_step(Leg::Left);
+        for _ in 0..100 {
+            sim.step();
+        }
+        for (psi, ramp_s) in [(0.4, 1e-300), (0.4, 1e-300), (0.1, f64::MIN_POSITIVE)] {
+            sim.ramp_psi(psi, ramp_s).unwrap();
+            sim.step();
+            assert_eq!(sim.psi(), psi, "ramp_s {ramp_s:e}");
+            sim.step();
+            assert_eq!(sim.psi(), psi);
+        }
+        assert!(!sim.fallen());
     }
 
     #[test]
