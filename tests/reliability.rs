@@ -125,6 +125,24 @@ fn binding_off_loopback_needs_a_long_enough_token() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("at least 16"));
 }
 
+/// A printing command whose reader has hung up (`felis params | true`) ends by SIGPIPE,
+/// as any Unix tool does, not with a panic in println!.
+#[test]
+fn a_closed_pipe_ends_a_printing_command_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    // The read end is closed before the command starts: its first write finds no reader.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args(["params", "--params", "tuned"])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}", out.status);
+}
+
 #[test]
 fn a_recording_folder_that_cannot_take_it_is_a_clear_error_and_the_loop_goes_on() {
     let dir = temp_dir("storage");

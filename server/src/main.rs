@@ -71,7 +71,15 @@ enum Cmd {
 }
 
 fn main() -> Result<()> {
-    match Cli::parse().cmd {
+    let cmd = Cli::parse().cmd;
+    if !matches!(cmd, Cmd::Serve(_)) {
+        // A printing command whose reader went away (`felis params | head`) ends quietly,
+        // as Unix tools do, instead of panicking in println!. The server keeps Rust's
+        // ignored SIGPIPE: a client that hangs up is an error it handles.
+        // SAFETY: set once, before any thread starts.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
+    match cmd {
         Cmd::Serve(a) => serve::server::main(a),
         Cmd::Run(a) => run::main(a),
         Cmd::Record(a) => run::record(a),

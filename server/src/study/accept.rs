@@ -450,20 +450,29 @@ fn swing_checks(study: &[&Report]) -> [Check; 2] {
     let stepped = study
         .iter()
         .all(|r| r.figures.legs.left.steps > 0 && r.figures.legs.right.steps > 0);
-    let per_psi = |f: fn(&felis_sim::StepFigures) -> f64| -> Vec<f64> {
-        study.iter().map(|r| r.figures.mean_of_legs(f)).collect()
+    // "-" where a run made no step with the figure (it stalled or fell, or no lift-off
+    // followed a switch to F): such a Psi fails.
+    let per_psi = |f: fn(&felis_sim::StepFigures) -> f64| -> Vec<Option<f64>> {
+        study
+            .iter()
+            .map(|r| {
+                let legs = &r.figures.legs;
+                let v = r.figures.mean_of_legs(f);
+                (legs.left.steps > 0 && legs.right.steps > 0 && v.is_finite()).then_some(v)
+            })
+            .collect()
     };
     let (delays, clear) = (per_psi(|s| s.lift_delay_s), per_psi(|s| s.clearance_m));
     [
         check(
             "the toe leaves the ground within 30 ms of the switch to F (mean per Psi)",
-            listed(delays.iter().map(|&d| Some(d)), 1e3, 0) + " ms",
-            stepped && delays.iter().all(|d| *d <= 0.030),
+            listed(delays.iter().copied(), 1e3, 0) + " ms",
+            stepped && delays.iter().all(|d| d.is_some_and(|d| d <= 0.030)),
         ),
         check(
             "toe clearance at least 1.5 cm at the swing's peak (mean per Psi)",
-            listed(clear.iter().map(|&c| Some(c)), 1e2, 1) + " cm",
-            stepped && clear.iter().all(|c| *c >= 0.015),
+            listed(clear.iter().copied(), 1e2, 1) + " cm",
+            stepped && clear.iter().all(|c| c.is_some_and(|c| c >= 0.015)),
         ),
     ]
 }
@@ -472,13 +481,20 @@ fn swing_checks(study: &[&Report]) -> [Check; 2] {
 fn numerics_checks(runs: &Runs) -> [Check; 2] {
     let mut worst_dt: f64 = 0.0;
     let mut worst_leg: f64 = 0.0;
+    // Psi at which one of the two runs made no steps to compare (infinitely far).
+    let mut unmatched = Vec::new();
     for psi in ACROSS {
         let base = runs.find(psi, None, Leg::Left);
         let d = runs
             .find(psi, Some(runs.dt / 2.0), Leg::Left)
             .figures
             .deviation(&base.figures);
-        worst_dt = worst_dt.max(d.speed.max(d.period).max(d.duty));
+        let d = d.speed.max(d.period).max(d.duty);
+        if d.is_finite() {
+            worst_dt = worst_dt.max(d);
+        } else {
+            unmatched.push(format!("{psi}"));
+        }
         let other = runs.find(psi, None, Leg::Right);
         let ok = ended(other).is_none() && felis_sim::study::alternating(other.figures.phase_lag);
         worst_leg = worst_leg.max(if ok { 0.0 } else { 1.0 });
@@ -486,8 +502,15 @@ fn numerics_checks(runs: &Runs) -> [Check; 2] {
     [
         check(
             "halving dt changes speed, period and duty by under 5 %",
-            format!("worst {:.1} %", 100.0 * worst_dt),
-            worst_dt < 0.05,
+            match unmatched.is_empty() {
+                true => format!("worst {:.1} %", 100.0 * worst_dt),
+                false => format!(
+                    "worst {:.1} % where both runs stepped; no steps to compare at Psi {}",
+                    100.0 * worst_dt,
+                    unmatched.join(" ")
+                ),
+            },
+            worst_dt < 0.05 && unmatched.is_empty(),
         ),
         check(
             "the right leg first walks as well (no fall, lag 0.5 +/- 0.1)",
@@ -573,6 +596,56 @@ mod tests {
                 "{c:?}"
             );
         }
+    }
+
+    /// A Psi whose run made no steps (or no lift-off after a switch to F) shows "-" and
+    /// fails the swing checks, and one whose half-dt run made no steps is named by the dt
+    /// check, instead of a NaN, a 0 or "inf %".
+    #[test]
+    fn runs_without_steps_are_named_not_printed_as_numbers() {
+        let (_, r) = experiment::run(
+            ParamSet::named("tuned").unwrap(),
+            None,
+            &Protocol::constant(0.25, 8.0),
+            |_, _| {},
+        )
+        .unwrap();
+        let ok = swing_checks(&[&r]);
+        assert!(
+            !ok[0].measured.contains('-') && !ok[1].measured.contains('-'),
+            "{ok:?}"
+        );
+        let mut none = r.clone();
+        none.figures.legs.right.steps = 0;
+        let mut no_lift = r.clone();
+        no_lift.figures.legs.left.mean.lift_delay_s = f64::NAN;
+        let second = |c: &Check| c.measured.split(' ').nth(1).unwrap().to_string();
+        let c = swing_checks(&[&r, &none]);
+        assert!(c.iter().all(|c| !c.pass && second(c) == "-"), "{c:?}");
+        let c = swing_checks(&[&r, &no_lift]);
+        assert!(
+            !c[0].pass && second(&c[0]) == "-" && second(&c[1]) != "-",
+            "{c:?}"
+        );
+
+        let dt = 0.0005;
+        let mut jobs = vec![];
+        for psi in ACROSS {
+            jobs.extend([(psi, None, Leg::Left), (psi, Some(dt / 2.0), Leg::Left)]);
+            jobs.push((psi, None, Leg::Right));
+        }
+        let mut runs = Runs {
+            runs: vec![r.clone(); jobs.len()],
+            jobs,
+            dt,
+        };
+        assert!(numerics_checks(&runs)[0].pass);
+        runs.runs[4] = none;
+        let c = &numerics_checks(&runs)[0];
+        assert!(
+            !c.pass && c.measured.ends_with("no steps to compare at Psi 0.25"),
+            "{c:?}"
+        );
     }
 
     /// The sensor check reads the hip sensors at the NPG's switches: `tuned` keeps their
