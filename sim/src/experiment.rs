@@ -242,7 +242,8 @@ impl Deviation {
 }
 
 impl Figures {
-    /// A step figure averaged over the two legs.
+    /// A step figure averaged over the two legs. A leg without steps has all-zero means
+    /// (`LegSummary::default`) and counts as 0 here: check `steps` first.
     pub fn mean_of_legs(&self, f: impl Fn(&StepFigures) -> f64) -> f64 {
         0.5 * (f(&self.legs.left.mean) + f(&self.legs.right.mean))
     }

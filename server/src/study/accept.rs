@@ -502,9 +502,12 @@ fn numerics_checks(runs: &Runs) -> [Check; 2] {
     [
         check(
             "halving dt changes speed, period and duty by under 5 %",
-            match unmatched.is_empty() {
-                true => format!("worst {:.1} %", 100.0 * worst_dt),
-                false => format!(
+            match unmatched.len() {
+                0 => format!("worst {:.1} %", 100.0 * worst_dt),
+                n if n == ACROSS.len() => {
+                    format!("no steps to compare at Psi {}", unmatched.join(" "))
+                }
+                _ => format!(
                     "worst {:.1} % where both runs stepped; no steps to compare at Psi {}",
                     100.0 * worst_dt,
                     unmatched.join(" ")
@@ -640,12 +643,17 @@ mod tests {
             dt,
         };
         assert!(numerics_checks(&runs)[0].pass);
-        runs.runs[4] = none;
+        runs.runs[4] = none.clone();
         let c = &numerics_checks(&runs)[0];
         assert!(
-            !c.pass && c.measured.ends_with("no steps to compare at Psi 0.25"),
+            !c.pass
+                && c.measured
+                    .ends_with("% where both runs stepped; no steps to compare at Psi 0.25"),
             "{c:?}"
         );
+        (runs.runs[1], runs.runs[7]) = (none.clone(), none);
+        let c = &numerics_checks(&runs)[0];
+        assert_eq!(c.measured, "no steps to compare at Psi 0.05 0.25 0.45");
     }
 
     /// The sensor check reads the hip sensors at the NPG's switches: `tuned` keeps their
