@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 /// The shipped search spaces (`server/tune/`), embedded so `--space NAME` works from any
 /// folder.
-pub const SPACES: [(&str, &str); 11] = [
+pub const SPACES: [(&str, &str); 12] = [
     ("space", include_str!("../../tune/space.json")),
     ("space-walk", include_str!("../../tune/space-walk.json")),
     ("space-physio", include_str!("../../tune/space-physio.json")),
@@ -57,6 +57,10 @@ pub const SPACES: [(&str, &str); 11] = [
     (
         "space-physio9",
         include_str!("../../tune/space-physio9.json"),
+    ),
+    (
+        "space-physio10",
+        include_str!("../../tune/space-physio10.json"),
     ),
 ];
 
@@ -461,6 +465,9 @@ const MIN_SWING_S: f64 = 0.12;
 const MIN_AEP_M: f64 = 0.02;
 /// Speed must rise by at least this much between consecutive Psi values (m/s).
 const MIN_RISE_M_S: f64 = 0.02;
+/// The toe should leave the ground within this long after its NPG's switch to F (issue
+/// 12's acceptance).
+const LIFT_OFF_S: f64 = 0.030;
 
 impl Objective {
     fn check(&self) -> Result<(), (String, String)> {
@@ -576,10 +583,13 @@ pub enum Part {
     /// them, per run: the sum of the three shortfalls of `felis_sim::study::sensor_shortfalls`
     /// (optimal lengths; 1 for a run without switches to both phases).
     SensorMeaning,
+    /// lift_off x the mean lift-off delay after the switch to F beyond the acceptance's
+    /// 30 ms, in units of 10 ms, per run (1 for a run with no lift-off after a switch).
+    LiftOff,
 }
 
 impl Part {
-    pub const ALL: [Part; 16] = [
+    pub const ALL: [Part; 17] = [
         Part::Fall,
         Part::Steps,
         Part::Alternation,
@@ -596,12 +606,16 @@ impl Part {
         Part::SwingHeight,
         Part::OperatingLength,
         Part::SensorMeaning,
+        Part::LiftOff,
     ];
 
     /// Parts added after checkpoints were first written are left out of a file while
     /// zero (as a part missing from a file reads), so older files read and write unchanged.
     fn omitted_when_zero(self) -> bool {
-        matches!(self, Part::OperatingLength | Part::SensorMeaning)
+        matches!(
+            self,
+            Part::OperatingLength | Part::SensorMeaning | Part::LiftOff
+        )
     }
 
     /// Its name in space files, reports and checkpoints.
@@ -623,6 +637,7 @@ impl Part {
             Part::SwingHeight => "swing_height",
             Part::OperatingLength => "operating_length",
             Part::SensorMeaning => "sensor_meaning",
+            Part::LiftOff => "lift_off",
         }
     }
 }
@@ -775,6 +790,10 @@ pub struct RunFigures {
     /// [`Part::SensorMeaning`]); absent from files written before it was measured.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor_shortfall: Option<f64>,
+    /// The lift-off after the switch to F, mean of both legs (s); absent when a leg made
+    /// no such lift-off, and from files written before it was measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift_delay_s: Option<f64>,
 }
 
 /// The objective of one candidate: its parts and the runs they come from.
@@ -848,6 +867,8 @@ fn measure(params: &ParamSet, o: &Objective, psi: f64) -> Result<RunFigures> {
             felis_sim::study::sensor_shortfalls(params, &r.mechanics)
                 .map_or(1.0, |s| s.iter().sum()),
         ),
+        lift_delay_s: Some(mean(|s| s.lift_delay_s))
+            .filter(|d| l.steps > 0 && rt.steps > 0 && d.is_finite()),
     })
 }
 
@@ -969,6 +990,9 @@ pub fn score(runs: &[RunFigures], o: &Objective) -> Parts {
             * ((op.lo - r.min_length.unwrap_or(1.0)).max(0.0)
                 + (r.max_length.unwrap_or(1.0) - op.hi).max(0.0));
         s[Part::SensorMeaning] += w[Part::SensorMeaning] * r.sensor_shortfall.unwrap_or(0.0);
+        s[Part::LiftOff] += w[Part::LiftOff]
+            * r.lift_delay_s
+                .map_or(1.0, |d| ((d - LIFT_OFF_S) / 0.010).max(0.0));
     }
     for pair in runs.windows(2) {
         s[Part::Monotonic] +=
@@ -1582,7 +1606,7 @@ fn runs_table(s: &mut String, label: &str, e: &Evaluation) {
 pub struct TuneArgs {
     /// Search space (free parameters, bounds, objective): an embedded name (`space`,
     /// `space-walk`, `space-physio`, `space-physio2`, `space-physio3`, `space-physio4`, `space-physio5`, `space-physio6`, `space-physio7`,
-    /// `space-physio8`, `space-physio9`:
+    /// `space-physio8`, `space-physio9`, `space-physio10`:
     /// the files of server/tune/) or a JSON file; default `space-physio2`.
     #[arg(long, value_name = "NAME|FILE")]
     pub space: Option<String>,
@@ -1836,6 +1860,7 @@ mod tests {
             min_length: Some(0.7),
             max_length: Some(1.3),
             sensor_shortfall: Some(0.0),
+            lift_delay_s: Some(0.02),
         };
         let perfect: Vec<_> = o
             .psi
@@ -1868,6 +1893,12 @@ mod tests {
         assert_eq!(score(&r, &o)[Part::OperatingLength], 0.0);
         assert!((s[Part::SensorMeaning] - 15.0).abs() < 1e-9, "{s:?}");
         assert_eq!(score(&r, &o)[Part::SensorMeaning], 0.0);
+        // A lift-off 15 ms late in one run, none measured in another: 1.5 + 1 units.
+        o2.weights[Part::LiftOff] = 10.0;
+        (r[0].lift_delay_s, r[2].lift_delay_s) = (Some(0.045), None);
+        let s = score(&r, &o2);
+        assert!((s[Part::LiftOff] - 25.0).abs() < 1e-9, "{s:?}");
+        assert_eq!(score(&r, &o)[Part::LiftOff], 0.0);
         assert_eq!(s[Part::Steps], 0.0);
         o2.step_quality = true;
         assert!(score(&r, &o2)[Part::Steps] > 0.0);
