@@ -243,9 +243,16 @@ impl Deviation {
 
 impl Figures {
     /// A step figure averaged over the two legs. A leg without steps has all-zero means
-    /// (`LegSummary::default`) and counts as 0 here: check `steps` first.
+    /// (`LegSummary::default`) and counts as 0 here: see [`Self::stepped_mean_of_legs`].
     pub fn mean_of_legs(&self, f: impl Fn(&StepFigures) -> f64) -> f64 {
         0.5 * (f(&self.legs.left.mean) + f(&self.legs.right.mean))
+    }
+
+    /// The same mean, or None when a leg made no steps or the figure is missing (NaN:
+    /// no step had it, as a lift-off after no switch to F).
+    pub fn stepped_mean_of_legs(&self, f: impl Fn(&StepFigures) -> f64) -> Option<f64> {
+        let v = self.mean_of_legs(f);
+        (self.legs.left.steps > 0 && self.legs.right.steps > 0 && v.is_finite()).then_some(v)
     }
 
     /// This run's deviation from a reference run (see [`Deviation`]). A figure missing on

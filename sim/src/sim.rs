@@ -558,14 +558,12 @@ impl Simulation {
             } else {
                 1.0
             };
-            // The ramp's end is exactly its target.
-            self.psi = if s >= 1.0 {
-                r.to
-            } else {
-                r.from + (r.to - r.from) * s
-            };
             if s >= 1.0 {
+                // The ramp's end is exactly its target.
+                self.psi = r.to;
                 self.ramp = None;
+            } else {
+                self.psi = r.from + (r.to - r.from) * s;
             }
         }
         for (body, push) in std::mem::take(&mut self.pushed) {

@@ -447,19 +447,12 @@ fn psi_step_check(params: &ParamSet) -> Result<Check> {
 
 /// The swing of the foot, over the steps each run made (none: it fails).
 fn swing_checks(study: &[&Report]) -> [Check; 2] {
-    let stepped = study
-        .iter()
-        .all(|r| r.figures.legs.left.steps > 0 && r.figures.legs.right.steps > 0);
     // "-" where a run made no step with the figure (it stalled or fell, or no lift-off
     // followed a switch to F): such a Psi fails.
     let per_psi = |f: fn(&felis_sim::StepFigures) -> f64| -> Vec<Option<f64>> {
         study
             .iter()
-            .map(|r| {
-                let legs = &r.figures.legs;
-                let v = r.figures.mean_of_legs(f);
-                (legs.left.steps > 0 && legs.right.steps > 0 && v.is_finite()).then_some(v)
-            })
+            .map(|r| r.figures.stepped_mean_of_legs(f))
             .collect()
     };
     let (delays, clear) = (per_psi(|s| s.lift_delay_s), per_psi(|s| s.clearance_m));
@@ -467,12 +460,12 @@ fn swing_checks(study: &[&Report]) -> [Check; 2] {
         check(
             "the toe leaves the ground within 30 ms of the switch to F (mean per Psi)",
             listed(delays.iter().copied(), 1e3, 0) + " ms",
-            stepped && delays.iter().all(|d| d.is_some_and(|d| d <= 0.030)),
+            delays.iter().all(|d| d.is_some_and(|d| d <= 0.030)),
         ),
         check(
             "toe clearance at least 1.5 cm at the swing's peak (mean per Psi)",
             listed(clear.iter().copied(), 1e2, 1) + " cm",
-            stepped && clear.iter().all(|c| c.is_some_and(|c| c >= 0.015)),
+            clear.iter().all(|c| c.is_some_and(|c| c >= 0.015)),
         ),
     ]
 }

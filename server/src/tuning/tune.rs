@@ -867,8 +867,7 @@ fn measure(params: &ParamSet, o: &Objective, psi: f64) -> Result<RunFigures> {
             felis_sim::study::sensor_shortfalls(params, &r.mechanics)
                 .map_or(1.0, |s| s.iter().sum()),
         ),
-        lift_delay_s: Some(mean(|s| s.lift_delay_s))
-            .filter(|d| l.steps > 0 && rt.steps > 0 && d.is_finite()),
+        lift_delay_s: r.figures.stepped_mean_of_legs(|s| s.lift_delay_s),
     })
 }
 
