@@ -25,6 +25,10 @@ const SERIES: [[u8; 3]; 6] = [
 ];
 /// The viewer's wasm is large and the software rasteriser slow on 2 cores.
 const LOAD_TIMEOUT: Duration = Duration::from_secs(120);
+/// Time the page gets to load the viewer and take in data before the first screenshot.
+const SETTLE: Duration = Duration::from_secs(20);
+/// Simulated seconds the live check streams into the open viewer (as long as the recording).
+const LIVE_S: f64 = 4.0;
 const WINDOW: &str = "--window-size=1600,1000";
 
 struct Shot {
@@ -119,9 +123,9 @@ fn out_dir() -> PathBuf {
     d
 }
 
-/// Open `url` in headless Chromium and screenshot it until `check` passes; the last
-/// screenshot is saved as `<name>.png`.
-async fn look(name: &str, url: &str, scratch: &Path) -> String {
+/// Open `url` in headless Chromium, call `loaded` once the page has had `SETTLE` to load,
+/// then screenshot it until `check` passes; the last screenshot is saved as `<name>.png`.
+async fn look(name: &str, url: &str, scratch: &Path, loaded: impl FnOnce()) -> String {
     let (_driver, c) = browser(
         &scratch.join(format!("profile-{name}")),
         &[
@@ -134,6 +138,8 @@ async fn look(name: &str, url: &str, scratch: &Path) -> String {
     )
     .await;
     c.goto(url).await.unwrap();
+    tokio::time::sleep(SETTLE).await;
+    loaded();
     let path = out_dir().join(format!("{name}.png"));
     let start = Instant::now();
     loop {
@@ -205,7 +211,10 @@ async fn stick_figure_and_plots_in_the_rerun_web_viewer() {
     )
     .expect("the `rerun` CLI (pip install rerun-sdk==0.36.3) must be on PATH");
     let page = viewer_page(web, &format!("rerun+http://127.0.0.1:{grpc}/proxy"));
-    eprintln!("recording: {}", look("recording", &page, &scratch).await);
+    eprintln!(
+        "recording: {}",
+        look("recording", &page, &scratch, || {}).await
+    );
 
     // The live stream, in the viewer `felis serve` hosts itself.
     let server = Server::start(&[
@@ -218,6 +227,25 @@ async fn stick_figure_and_plots_in_the_rerun_web_viewer() {
         .as_str()
         .expect("/api/info names the viewer")
         .to_string();
-    eprintln!("live: {}", look("live", &page, &scratch).await);
+    // The walk streams for `LIVE_S` into the open viewer and is paused around it. A stream
+    // that keeps arriving keeps the software rasteriser redrawing, and on a busy 2-core
+    // machine every screenshot then missed chromedriver's 10 s deadline for the renderer
+    // (a CI run failed so for 180 s). What was streamed stays drawn. This checks that the
+    // live stream reaches the viewer and is drawn, not that a software-rendered viewer
+    // keeps up with it: when its screenshots passed here, the viewer showed the stream's
+    // first 0.18 s (README, section Rerun).
+    let command = |what: &str| {
+        let (status, body) = server.call("POST", &format!("/api/{what}"), None);
+        assert_eq!(status, 200, "POST /api/{what}: {body}");
+        server.get("/api/state")["t"].as_f64().unwrap()
+    };
+    let t0 = command("pause");
+    let walk = || {
+        command("resume");
+        server.wait_sim(t0 + LIVE_S);
+        let t = command("pause");
+        eprintln!("live: streamed from t = {t0:.2} to {t:.2} s into the open viewer");
+    };
+    eprintln!("live: {}", look("live", &page, &scratch, walk).await);
     let _ = std::fs::remove_dir_all(&scratch);
 }
