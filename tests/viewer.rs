@@ -227,12 +227,12 @@ async fn stick_figure_and_plots_in_the_rerun_web_viewer() {
         .as_str()
         .expect("/api/info names the viewer")
         .to_string();
-    // The walk streams for `LIVE_S` into the open viewer and is paused around it. A stream
-    // that keeps arriving keeps the software rasteriser redrawing, and on a busy 2-core
-    // machine every screenshot then missed chromedriver's 10 s deadline for the renderer
-    // (a CI run failed so for 180 s). What was streamed stays drawn. This checks that the
-    // live stream reaches the viewer and is drawn, not that a software-rendered viewer
-    // keeps up with it: when its screenshots passed here, the viewer showed the stream's
+    // The walk streams for `LIVE_S` into the open viewer and is paused around it. While a
+    // stream keeps arriving, the software-rendered viewer stays busy taking it in, and on a
+    // busy 2-core machine every screenshot then missed chromedriver's 10 s deadline for the
+    // renderer (a CI run failed so for 180 s). What was streamed stays drawn. This checks
+    // that the live stream reaches the viewer and is drawn, not that a software-rendered
+    // viewer keeps up with it: when its screenshots passed here, it showed the stream's
     // first 0.18 s (README, section Rerun).
     let command = |what: &str| {
         let (status, body) = server.call("POST", &format!("/api/{what}"), None);
