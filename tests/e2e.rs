@@ -24,7 +24,7 @@ fn serve_drive_and_refuse_bad_input() {
     // The default experiment starts walking by itself.
     let s = srv.wait_sim(4.0);
     assert_eq!(s["fallen"], false, "{s}");
-    assert_eq!(s["params"], "physio-p9");
+    assert_eq!(s["params"], "physio-p10");
     let slow = srv.speed_over(4.0);
 
     // Psi up: the speed goes up.
@@ -60,7 +60,7 @@ fn serve_drive_and_refuse_bad_input() {
     let m = srv.get("/api/metrics");
     assert!(m["legs"]["left"]["steps"].as_u64().unwrap() >= 5, "{m}");
     assert!(!m["recent"]["left"].as_array().unwrap().is_empty());
-    assert_eq!(srv.get("/api/params")["name"], "physio-p9");
+    assert_eq!(srv.get("/api/params")["name"], "physio-p10");
 
     // Bad input: each a 4xx JSON error, naming the field where there is one.
     let bad: &[(&str, &str, &str, Option<&str>)] = &[
@@ -741,7 +741,7 @@ fn a_live_session_replays_from_its_command_log() {
     // inputs of the simulation.
     assert_eq!(inputs.len(), 5, "{session}");
     assert_eq!(inputs[0]["first_step"], "left");
-    assert_eq!(session["params"], "physio-p9");
+    assert_eq!(session["params"], "physio-p10");
 
     let dir = temp_dir("session");
     let file = dir.join("session.json");
@@ -1013,7 +1013,7 @@ fn set_overrides_a_value_and_refuses_bad_ones_by_path() {
     let set = "body.muscles.PB.fmax=60";
     let weak = felis_json(&[&base[..], &["--set", set]].concat());
     assert_eq!(weak["provenance"]["set"], json!([set]));
-    assert_eq!(weak["params"], "physio-p9+set");
+    assert_eq!(weak["params"], "physio-p10+set");
     assert_eq!(plain["provenance"]["set"], json!([]));
     assert_ne!(
         weak["provenance"]["params_hash"],

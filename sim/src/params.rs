@@ -372,11 +372,14 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     // physio-p3 refined for abrupt Psi steps and pushes at Psi 0.45 (params/physio-p9.json,
     // an overlay on physio-p3; a copy likewise).
     ("physio-p9", include_str!("../params/physio-p9.json")),
+    // physio-p9 refined for the lift-off at Psi 0.05 (params/physio-p10.json, an overlay on
+    // physio-p9; a copy likewise).
+    ("physio-p10", include_str!("../params/physio-p10.json")),
     ("oscillator", include_str!("../params/oscillator.json")),
 ];
 
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).
-pub const DEFAULT_SET: &str = "physio-p9";
+pub const DEFAULT_SET: &str = "physio-p10";
 
 /// FNV-1a (64 bit) of a text, as 16 hex digits: a short, stable fingerprint of a file or a
 /// parameter set (not a cryptographic hash).

@@ -497,7 +497,7 @@ fn a_stance_that_ends_under_load_is_counted() {
     // Walking, a stance ends in double support. physio-p3's abrupt drop of Psi from 0.45
     // to 0.05 at 10.07 s (README, "Why the drop stalls") ends one at 10.11 s while the
     // other leg swings: Sol's force fell below NF of E's 5 N under load. (The default,
-    // physio-p9, keeps that drop.)
+    // physio-p10, and physio-p9 before it, keep that drop.)
     let mut sim = Simulation::new(ParamSet::named("physio-p3").unwrap()).unwrap();
     sim.set_psi(0.45).unwrap();
     sim.first_step(Leg::Left);

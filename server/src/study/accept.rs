@@ -673,16 +673,15 @@ mod tests {
         }
     }
 
-    /// The default set's acceptance, in CI: every check holds but the five it is known
+    /// The default set's acceptance, in CI: every check holds but the four it is known
     /// to fail (README, "The default set"), which are listed so that they stay visible.
     #[test]
     fn the_default_set_passes_all_but_its_known_failures() {
-        const KNOWN_FAILURES: [&str; 5] = [
+        const KNOWN_FAILURES: [&str; 4] = [
             "every fibre within",
             "the NPG's hip sensors keep their meaning",
             "at most 0.15 m/s at Psi 0.05",
             "at least 0.80 m/s at Psi 0.45",
-            "the toe leaves the ground within 30 ms",
         ];
         let set = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();
         let checks = checks(&set).unwrap();

@@ -860,6 +860,22 @@ const SEARCH_OBJECTIVES: &[(&str, &str, &[&str])] = &[
             "sensor_meaning",
         ],
     ),
+    (
+        "physio-p10",
+        "server/tune/space-physio10.json",
+        &[
+            "alternation",
+            "speed",
+            "monotonic",
+            "clearance",
+            "robustness",
+            "psi_steps",
+            "swing_height",
+            "operating_length",
+            "sensor_meaning",
+            "lift_off",
+        ],
+    ),
 ];
 
 /// What each shipped set's search fitted, for results.md.
@@ -869,7 +885,7 @@ pub(crate) fn search_objectives_text() -> String {
         .map(|(set, search, parts)| format!("`{set}` ({search}): {}", parts.join(", ")))
         .collect();
     format!(
-        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), the toe's swing height for `physio-p3` and `physio-p9` (`swing_height`), and for every set the toe's time on the ground in the flexor phase, which sets the lift-off (`clearance`); `physio-p9`'s search also weighs the fibres' operating range (`operating_length`) and the meaning of the NPG's hip sensors (`sensor_meaning`), two acceptance checks that are neither cat data nor a trend of the study; no search of the `physio` sets weighs the study's trends or cat data. The searches that made no shipped set weigh the objective of server/tune/space-physio2.json too, `swing_height` included: the relaxation study's (docs/relaxation/*.json, docs/relaxation.md) and the fourth to eighth physiological searches (server/tune/space-physio4.json, space-physio5.json, space-physio6.json, space-physio7.json and space-physio8.json, which also weigh `clearance` and `psi_steps` more, the fifth to seventh their Psi steps at 4 phases of the cycle and the eighth at 12, the sixth and seventh the fibres' operating range, the seventh the meaning of the NPG's hip sensors) and the tenth (server/tune/space-physio10.json: the ninth's objective from `physio-p9`, with the lift-off after the switch to F weighed for itself, `lift_off`, and its Psi steps at 16 phases); a set from any of them has its toe's swing height and lift-off fitted.\n",
+        "The last column reads the objective of the search that made the set: a finding it bears on is fitted, not evidence for the model. What each shipped set's search fitted: {}. So the cat comparisons are fitted for `spec-tuned-s1` and `spec-tuned-w1` (their spaces weigh `cat`), the toe's swing height for `physio-p3`, `physio-p9` and `physio-p10` (`swing_height`), and for every set the toe's time on the ground in the flexor phase, which sets the lift-off (`clearance`; `physio-p10`'s search also weighs the lift-off itself, `lift_off`); the searches of `physio-p9` and `physio-p10` also weigh the fibres' operating range (`operating_length`) and the meaning of the NPG's hip sensors (`sensor_meaning`), two acceptance checks that are neither cat data nor a trend of the study; no search of the `physio` sets weighs the study's trends or cat data. The searches that made no shipped set weigh the objective of server/tune/space-physio2.json too, `swing_height` included: the relaxation study's (docs/relaxation/*.json, docs/relaxation.md) and the fourth to eighth physiological searches (server/tune/space-physio4.json, space-physio5.json, space-physio6.json, space-physio7.json and space-physio8.json, which also weigh `clearance` and `psi_steps` more, the fifth to seventh their Psi steps at 4 phases of the cycle and the eighth at 12, the sixth and seventh the fibres' operating range, the seventh the meaning of the NPG's hip sensors); `physio-p10`'s, the tenth (server/tune/space-physio10.json), is the ninth's objective from `physio-p9` with the lift-off after the switch to F weighed for itself and its Psi steps at 16 phases, stopped after 10 of its 30 generations; a set from any of them has its toe's swing height and lift-off fitted.\n",
         sets.join("; ")
     )
 }
@@ -1518,7 +1534,7 @@ fn md_sweep(m: &mut String, r: &Results) {
 fn md_mechanics(m: &mut String, sweep: &[Run]) {
     let set = sweep.first().map_or("", |x| x.report.params.as_str());
     let (lift, height) = (
-        fitted_by(set, &["clearance"]),
+        fitted_by(set, &["clearance", "lift_off"]),
         fitted_by(set, &["swing_height"]),
     );
     let op = felis_sim::bounds::operating_length();

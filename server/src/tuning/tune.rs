@@ -1765,7 +1765,7 @@ mod tests {
     #[test]
     fn the_embedded_default_is_the_shipped_search_result() {
         // sim/params/physio-p*.json are copies of the searches' outputs in docs/searches/.
-        for name in ["physio-p1", "physio-p3", "physio-p9"] {
+        for name in ["physio-p1", "physio-p3", "physio-p9", "physio-p10"] {
             let shipped = format!(
                 "{}/../docs/searches/{name}.json",
                 env!("CARGO_MANIFEST_DIR")
@@ -1777,7 +1777,7 @@ mod tests {
                 "{name}"
             );
         }
-        assert_eq!(felis_sim::params::DEFAULT_SET, "physio-p9");
+        assert_eq!(felis_sim::params::DEFAULT_SET, "physio-p10");
     }
 
     #[test]
