@@ -709,6 +709,62 @@ fn streams_into_a_viewer_that_holds_the_port() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--rerun-chunk-ms` sets how long the live stream gathers rows into one chunk: a client
+/// that saves the stream at rate 1 gets the 200 Hz traces in chunks of about 1 s (200 rows)
+/// with 1000 ms, where the default 50 ms gives about 10 (what a software-rendered viewer
+/// could not keep up with: README, section Rerun).
+#[test]
+fn live_chunks_span_the_chunk_interval() {
+    use rerun::dataframe::external::re_chunk_store::ChunkStore;
+    use rerun::dataframe::{ChunkStoreConfig, StoreKind};
+    let dir = temp_dir("chunk-ms");
+    let port = free_port();
+    let srv = Server::start(&[
+        "--rerun-port",
+        &port.to_string(),
+        "--viewer-port",
+        "0",
+        "--rerun-chunk-ms",
+        "1000",
+    ]);
+    wait_listening(port);
+    let got = dir.join("got.rrd");
+    let saver = Proc::spawn(
+        Command::new("rerun")
+            .args(["--connect", &format!("rerun+http://127.0.0.1:{port}/proxy")])
+            .args(["--port", &free_port().to_string(), "--save"])
+            .arg(&got)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null()),
+    )
+    .expect("the `rerun` CLI");
+    let t0 = srv.get("/api/state")["t"].as_f64().unwrap();
+    srv.wait_sim(t0 + 5.0);
+    drop(saver);
+    // Read the chunks as they were sent: no compaction on load.
+    let mut file = std::fs::File::open(&got).unwrap();
+    let stores =
+        ChunkStore::from_rrd_reader(&ChunkStoreConfig::COMPACTION_DISABLED, &mut file).unwrap();
+    let (_, store) = stores
+        .iter()
+        .find(|(id, _)| id.kind() == StoreKind::Recording)
+        .expect("a recording store");
+    let rows: Vec<usize> = store
+        .iter_physical_chunks()
+        .filter(|c| c.entity_path().to_string() == "/left/npg")
+        .map(|c| c.num_rows())
+        .collect();
+    // The first and last chunk may be cut short by the client's connecting and leaving.
+    let inner = &rows[1.min(rows.len())..rows.len().saturating_sub(1)];
+    assert!(inner.len() >= 2, "chunks of /left/npg: {rows:?}");
+    let mean = inner.iter().sum::<usize>() as f64 / inner.len() as f64;
+    assert!(
+        (120.0..=280.0).contains(&mean),
+        "rows per chunk of /left/npg {mean:.0}, expected about 200: {rows:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_live_session_replays_from_its_command_log() {
     // Driven at full speed, so commands land at steps nobody chose; the log says which.

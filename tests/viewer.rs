@@ -232,8 +232,8 @@ async fn stick_figure_and_plots_in_the_rerun_web_viewer() {
     // busy 2-core machine every screenshot then missed chromedriver's 10 s deadline for the
     // renderer (a CI run failed so for 180 s). What was streamed stays drawn. This checks
     // that the live stream reaches the viewer and is drawn, not that a software-rendered
-    // viewer keeps up with it: when its screenshots passed here, it showed the stream's
-    // first 0.18 s (README, section Rerun).
+    // viewer keeps up with it: with the default 50 ms chunks it takes in a few dozen of the
+    // stream's 700 messages a second (README, section Rerun: `--rerun-chunk-ms`).
     let command = |what: &str| {
         let (status, body) = server.call("POST", &format!("/api/{what}"), None);
         assert_eq!(status, 200, "POST /api/{what}: {body}");

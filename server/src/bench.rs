@@ -119,6 +119,7 @@ fn rerun_stream() -> Result<Option<rerun_log::Live>> {
         port: free_port()?,
         memory_mb: rerun_log::DEFAULT_RERUN_MEMORY_MB,
         viewer_port: 0,
+        chunk_ms: rerun_log::DEFAULT_LIVE_CHUNK_MS,
     })
 }
 

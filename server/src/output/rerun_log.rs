@@ -565,13 +565,18 @@ pub struct LiveArgs {
     /// stream (the dashboard links to it); 0 = none.
     #[arg(long = "viewer-port", default_value_t = 9090)]
     pub viewer_port: u16,
+    /// How long the live stream gathers rows into one chunk (ms of wall time): longer
+    /// chunks reach a viewer later but cost it less to take in (a software-rendered viewer
+    /// keeps up from about 250).
+    #[arg(long = "rerun-chunk-ms", default_value_t = DEFAULT_LIVE_CHUNK_MS, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub chunk_ms: u64,
 }
 
 /// The live stream's default history (MB): about half an hour of the default traces.
 pub const DEFAULT_RERUN_MEMORY_MB: u64 = 256;
 
-/// How long the live stream gathers rows into one chunk (wall time).
-const LIVE_CHUNK: std::time::Duration = std::time::Duration::from_millis(50);
+/// How long the live stream gathers rows into one chunk by default (ms of wall time).
+pub const DEFAULT_LIVE_CHUNK_MS: u64 = 50;
 
 /// Rerun's own default: the port its viewer listens on and its SDKs serve or connect to.
 pub const DEFAULT_RERUN_PORT: u16 = 9876;
@@ -600,11 +605,11 @@ pub fn live(a: &LiveArgs) -> anyhow::Result<Option<Live>> {
         return Ok(None);
     }
     let grpc = format!("rerun+http://127.0.0.1:{}/proxy", a.port);
-    // Chunks of 50 ms of wall time (Rerun's default is 8 ms): at rate 1 a chunk then holds
+    // Chunks of 50 ms of wall time by default (Rerun's is 8 ms): at rate 1 a chunk then holds
     // ten trace rows, not one or two, and the stream and its history shrink accordingly.
     let builder = rerun::RecordingStreamBuilder::new("felis").batcher_config(
         rerun::log::ChunkBatcherConfig {
-            flush_tick: LIVE_CHUNK,
+            flush_tick: std::time::Duration::from_millis(a.chunk_ms),
             ..rerun::log::ChunkBatcherConfig::DEFAULT
         },
     );
