@@ -654,6 +654,20 @@ fn wait_listening(port: u16) {
     }
 }
 
+/// The Rerun CLI connected to the gRPC stream on `port`, saving what it receives to `path`
+/// until dropped.
+fn save_stream(port: u16, path: &std::path::Path) -> Proc {
+    Proc::spawn(
+        Command::new("rerun")
+            .args(["--connect", &format!("rerun+http://127.0.0.1:{port}/proxy")])
+            .args(["--port", &free_port().to_string(), "--save"])
+            .arg(path)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null()),
+    )
+    .expect("the `rerun` CLI")
+}
+
 /// A user starts `rerun` first (it holds the port), then `felis serve`: Felis streams into
 /// that viewer instead of failing on the taken port. The viewer here is the Rerun CLI's
 /// gRPC server (headless); what reached it is read back through it.
@@ -688,15 +702,7 @@ fn streams_into_a_viewer_that_holds_the_port() {
     srv.wait_sim(2.0);
     // Save what the viewer holds: a second client connects to it and records.
     let got = dir.join("got.rrd");
-    let saver = Proc::spawn(
-        Command::new("rerun")
-            .args(["--connect", &format!("rerun+http://127.0.0.1:{port}/proxy")])
-            .args(["--port", &free_port().to_string(), "--save"])
-            .arg(&got)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null()),
-    )
-    .unwrap();
+    let saver = save_stream(port, &got);
     std::thread::sleep(Duration::from_secs(5));
     drop(saver);
     let (_, stats) = rerun_cli(&["rrd", "stats", got.to_str().unwrap()]);
@@ -729,15 +735,7 @@ fn live_chunks_span_the_chunk_interval() {
     ]);
     wait_listening(port);
     let got = dir.join("got.rrd");
-    let saver = Proc::spawn(
-        Command::new("rerun")
-            .args(["--connect", &format!("rerun+http://127.0.0.1:{port}/proxy")])
-            .args(["--port", &free_port().to_string(), "--save"])
-            .arg(&got)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null()),
-    )
-    .expect("the `rerun` CLI");
+    let saver = save_stream(port, &got);
     let t0 = srv.get("/api/state")["t"].as_f64().unwrap();
     srv.wait_sim(t0 + 5.0);
     drop(saver);
