@@ -212,6 +212,21 @@ impl Bounds {
         out
     }
 
+    /// Every value of `set` within `share` of its range's width from an end of a range that
+    /// has no literature source (a fit pressed into a corner that no cat data defines).
+    pub fn at_uncited_edge(&self, set: &ParamSet, share: f64) -> Vec<String> {
+        let leaves: BTreeMap<String, crate::params::P> = set.leaves().into_iter().collect();
+        self.ranges
+            .iter()
+            .filter(|(_, r)| r.source == RangeSource::FallbackRange && r.hi > r.lo)
+            .filter_map(|(path, r)| {
+                let v = leaves.get(path)?.value;
+                let margin = share * (r.hi - r.lo);
+                (v <= r.lo + margin || v >= r.hi - margin).then(|| path.clone())
+            })
+            .collect()
+    }
+
     /// The range of one value, if it has one.
     pub fn range(&self, path: &str) -> Option<&Range> {
         self.ranges.get(path)

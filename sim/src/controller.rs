@@ -28,6 +28,9 @@ pub struct LegController {
     /// |IG -> target| weight: the gate's inhibition is `min(w * u_IG, 1)`.
     gate_w: f64,
     mn: [usize; 7],
+    /// The NPG's sensory neurons, in [`crate::npg_sensors::NPG_SENSORS`] order (None where
+    /// a set has none of that name).
+    npg_sn: [Option<usize>; 4],
 }
 
 fn perr(path: impl Into<String>, message: impl Into<String>) -> ParamError {
@@ -329,6 +332,8 @@ impl LegController {
         let ig = build_moss(&mut net, p, dt)?;
         build_pfcm(&mut net, p, dt)?;
         let mn = build_motor(&mut net, p)?;
+        let npg_sn =
+            crate::npg_sensors::NPG_SENSORS.map(|(n, _, _)| net.index(&format!("npg/{n}")));
         Ok(Self {
             net,
             ti,
@@ -338,6 +343,7 @@ impl LegController {
             ig,
             gate_w: p.moss.gate_weight.value.abs(),
             mn,
+            npg_sn,
         })
     }
 
@@ -373,6 +379,11 @@ impl LegController {
     /// Motor neuron outputs = muscle activations, in [`MUSCLES`] order.
     pub fn activations(&self) -> [f64; 7] {
         self.mn.map(|i| self.net.output(i))
+    }
+
+    /// The NPG's sensory neurons' outputs, in [`crate::npg_sensors::NPG_SENSORS`] order.
+    pub fn npg_sensors(&self) -> [f64; 4] {
+        self.npg_sn.map(|i| i.map_or(0.0, |i| self.net.output(i)))
     }
 
     /// The active NPG module: the one whose H is more active.

@@ -4,6 +4,7 @@
 //! neuron sits at its clip, and what the NPG's hip sensors read when it switches phase.
 
 use crate::controller::Phase;
+use crate::npg_sensors::{SensorReport, SensorSums};
 use crate::{JOINTS, MUSCLES};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -26,8 +27,14 @@ pub struct Mechanics {
     /// Per muscle: the shortest and longest normalised fibre length x seen (None before
     /// the first step of the window).
     length: [Option<(f64, f64)>; 7],
+    /// Per muscle: time (s) with the fibre outside `range` (both legs summed).
+    outside: [f64; 7],
+    /// The fibres' operating range (optimal lengths, `bounds.json` `operating_length`).
+    range: (f64, f64),
     /// Per phase switched to (E, F).
     switches: [SwitchSums; 2],
+    /// The NPG's sensors over the window.
+    sensors: SensorSums,
 }
 
 /// Sums over one phase's switches.
@@ -95,6 +102,9 @@ pub struct MuscleMechanics {
     /// optimal length (x of Eq. 1); null for an empty window.
     pub min_length: Option<f64>,
     pub max_length: Option<f64>,
+    /// Share of the window's time (per leg) with the fibre outside the operating range
+    /// (`bounds.json` `operating_length`).
+    pub outside_range_share: f64,
 }
 
 /// What `felis run --json` reports as `mechanics`.
@@ -114,13 +124,18 @@ pub struct MechanicsReport {
     /// The hip sensors at the NPG's switches to E (swing ends) and to F (stance ends).
     pub switch_to_e: SwitchSensors,
     pub switch_to_f: SwitchSensors,
+    /// Each NPG sensory neuron: the share of its phase it is silent, its state at the
+    /// switches that end the phase (`npg_sensors`).
+    pub npg_sensors: BTreeMap<&'static str, SensorReport>,
 }
 
 impl Mechanics {
     /// Start a new window at `t`.
     pub fn start(t: f64) -> Self {
+        let op = crate::bounds::operating_length();
         Self {
             from: t,
+            range: (op.lo, op.hi),
             ..Default::default()
         }
     }
@@ -135,6 +150,9 @@ impl Mechanics {
         for m in 0..7 {
             self.peak_force[m] = self.peak_force[m].max(leg.force[m]);
             widen(&mut self.length[m], leg.length[m]);
+            if !(self.range.0..=self.range.1).contains(&leg.length[m]) {
+                self.outside[m] += dt;
+            }
             if leg.clipped[m] {
                 self.at_clip[m] += dt;
             }
@@ -149,6 +167,16 @@ impl Mechanics {
         s.x_ab += x_ab;
         s.count += 1;
         s.sole_support += usize::from(!other_down);
+    }
+
+    /// One leg's NPG phase and sensory neurons after a step (see [`SensorSums::add`]).
+    pub fn add_sensors(&mut self, dt: f64, phase: Phase, out: &[f64; 4]) {
+        self.sensors.add(dt, phase, out);
+    }
+
+    /// A leg's NPG left phase `from` with its sensors at `out`.
+    pub fn add_sensor_switch(&mut self, from: Phase, out: &[f64; 4]) {
+        self.sensors.add_switch(from, out);
     }
 
     /// The step is over (time accounting, once per step for both legs).
@@ -187,17 +215,15 @@ impl Mechanics {
             .enumerate()
             .map(|(i, name)| {
                 let per_leg = 2.0 * self.duration;
+                let share = |t: f64| if per_leg > 0.0 { t / per_leg } else { 0.0 };
                 (
                     *name,
                     MuscleMechanics {
                         peak_force_over_fmax: self.peak_force[i],
-                        at_clip_share: if per_leg > 0.0 {
-                            self.at_clip[i] / per_leg
-                        } else {
-                            0.0
-                        },
+                        at_clip_share: share(self.at_clip[i]),
                         min_length: self.length[i].map(|l| l.0),
                         max_length: self.length[i].map(|l| l.1),
+                        outside_range_share: share(self.outside[i]),
                     },
                 )
             })
@@ -221,6 +247,7 @@ impl Mechanics {
             max_length: None,
             switch_to_e: switch(Phase::E),
             switch_to_f: switch(Phase::F),
+            npg_sensors: self.sensors.report(),
             joints,
             muscles,
         };
@@ -338,5 +365,20 @@ mod tests {
         );
         // VL at the clip in one leg of two for the whole window.
         assert!((r.muscles["VL"].at_clip_share - 0.5).abs() < 1e-12);
+        // Fibres at 1.2 and 0.8 are inside the operating range; none went outside.
+        assert_eq!(r.muscles["VL"].outside_range_share, 0.0);
+        m.add_leg(
+            0.1,
+            &LegSample {
+                length: [0.3, 1.0, 1.6, 1.0, 1.0, 1.0, 1.0],
+                ..Default::default()
+            },
+        );
+        m.add_time(0.1);
+        let r = m.report();
+        // One leg-step of 0.1 s outside, over 2 legs x 0.2 s.
+        assert!((r.muscles["IP"].outside_range_share - 0.25).abs() < 1e-12);
+        assert!((r.muscles["PB"].outside_range_share - 0.25).abs() < 1e-12);
+        assert_eq!(r.muscles["AB"].outside_range_share, 0.0);
     }
 }

@@ -1,5 +1,6 @@
 //! Hill-type muscles (Eq. 1) with Brown, Scott & Loeb (1996) curves, and their geometry:
-//! constant lever arms, rigid tendons (musculoskeletal.md section 3).
+//! constant lever arms and rigid tendons (the paper's structure, musculoskeletal.md s3), or
+//! anatomical paths ([`crate::path`]) and series-elastic tendons ([`Tendons`]).
 
 use crate::params::{Action, BodyParams, MuscleModelP};
 use crate::JOINTS;
@@ -21,6 +22,8 @@ pub struct Curves {
     pub k1: f64,
     pub lr1: f64,
     pub xmax: f64,
+    /// `(x_min, width)` of the force-length floor; None: BSL clamped at x = 0.
+    pub fl_floor: Option<(f64, f64)>,
 }
 
 impl Curves {
@@ -40,13 +43,25 @@ impl Curves {
             k1: p.k1.value,
             lr1: p.lr1.value,
             xmax: p.xmax.value,
+            fl_floor: p.fl_floor.as_ref().map(|f| (f.x_min.value, f.width.value)),
         }
     }
 
-    /// Force-length: `exp(-|(x^beta - 1) / omega|^rho)`.
+    /// Force-length: `exp(-|(x^beta - 1) / omega|^rho)`, times the floor's smoothstep
+    /// `s^2 (3 - 2 s)`, `s = clamp((x - x_min) / width, 0, 1)`, where the set has one.
     pub fn fl(&self, x: f64) -> f64 {
         let x = x.max(0.0);
-        (-((x.powf(self.beta) - 1.0) / self.omega)
+        let ramp = match self.fl_floor {
+            Some((x_min, width)) => {
+                let s = ((x - x_min) / width).clamp(0.0, 1.0);
+                if s == 0.0 {
+                    return 0.0;
+                }
+                s * s * (3.0 - 2.0 * s)
+            }
+            None => 1.0,
+        };
+        ramp * (-((x.powf(self.beta) - 1.0) / self.omega)
             .abs()
             .powf(self.rho))
         .exp()
@@ -98,16 +113,33 @@ impl Curves {
     }
 }
 
-/// One muscle: strength and geometry.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One muscle: strength, geometry and tendon.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Muscle {
     pub fmax: f64,
-    /// x0 at the neutral posture.
-    pub x0: f64,
-    /// Signed lever arm over optimal length per joint, `s_mj r_mj / L_m` (extensor > 0).
-    pub arm_over_l: [f64; 3],
-    /// Signed lever arm `s_mj r_mj` per joint (m).
-    pub arm: [f64; 3],
+    /// Optimal fibre length (m).
+    pub l_opt: f64,
+    pub geometry: Geometry,
+    /// Tendon slack length (m); 0 without a tendon of its own (the constant-arm sets).
+    pub tendon_slack: f64,
+    /// cos of the pennation angle (kept constant: rigid pennation).
+    pub cos_penn: f64,
+}
+
+/// How a muscle's length follows the joints.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Geometry {
+    /// The paper's form (musculoskeletal.md s3): constant lever arms, `x = x0 - sum_j
+    /// (r_j / L) (q_j - q_j_neutral)`. `arm` is the signed lever arm `s_mj r_mj` (m,
+    /// extensor > 0), `arm_over_l` the same over the optimal length.
+    ConstantArms {
+        x0: f64,
+        arm: [f64; 3],
+        arm_over_l: [f64; 3],
+    },
+    /// Musculotendon length and moment arms as functions of the joint angles, from a cat
+    /// hind-limb model's attachments and wrapping radii (see [`crate::path`]).
+    Path(crate::path::Path),
 }
 
 /// The muscle's state in one step.
@@ -115,15 +147,57 @@ pub struct Muscle {
 pub struct MuscleState {
     /// Activation.
     pub a: f64,
-    /// Normalised length.
+    /// Normalised fibre length.
     pub x: f64,
-    /// Normalised speed (1/s), positive while lengthening.
+    /// Normalised fibre speed (1/s), positive while lengthening.
     pub v: f64,
-    /// Force (N).
+    /// Force along the tendon (N).
     pub f: f64,
     /// FL(x), kept for the step's damping (not an observable of its own).
     #[serde(skip)]
     pub fl: f64,
+    /// Signed moment arm per joint (m, extensor > 0) and the same over `L cos(pennation)`:
+    /// how the fibre's speed follows each joint's. Kept for the torques and the damping.
+    #[serde(skip)]
+    pub r: [f64; 3],
+    #[serde(skip)]
+    pub r_over_l: [f64; 3],
+}
+
+/// Series-elastic tendons (issue 29; the paper's own remedy for its speed ceiling,
+/// sec. 6.3): the tendon curve of De Groote et al. (2016, Ann Biomed Eng 44:2922),
+/// `f_T = 0.2 exp(kT (l_T / l_Ts - 0.995)) - 0.25` (clipped at 0), in series with the
+/// fibre, in the damped-equilibrium form of Millard et al. (2013, J Biomech Eng
+/// 135:021005) with rigid pennation: `f_T / cos(alpha) = a FL FV + FPE + beta v`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tendons {
+    pub kt: f64,
+    /// Fibre damping beta (normalised force per optimal length per second).
+    pub beta: f64,
+}
+
+impl Tendons {
+    /// Normalised tendon force at normalised tendon length `lt` (l_T / l_Ts).
+    pub fn force(&self, lt: f64) -> f64 {
+        (0.2 * (self.kt * (lt - 0.995)).exp() - 0.25).max(0.0)
+    }
+
+    /// d force / d lt.
+    fn slope(&self, lt: f64) -> f64 {
+        if self.force(lt) > 0.0 {
+            0.2 * self.kt * (self.kt * (lt - 0.995)).exp()
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The fibres of one leg with compliant tendons: lengths (m) and the last step's
+/// normalised speeds. Unused with rigid tendons.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Fibres {
+    pub l: [f64; 7],
+    pub v: [f64; 7],
 }
 
 /// The seven muscles of one leg.
@@ -133,62 +207,230 @@ pub struct MuscleSet {
     pub muscles: [Muscle; 7],
     /// Neutral joint angles (rad), hip, knee, ankle.
     pub neutral: [f64; 3],
+    /// None: rigid tendons, the paper's structure.
+    pub tendons: Option<Tendons>,
 }
 
 impl MuscleSet {
     pub fn from_params(b: &BodyParams) -> Self {
         let neutral = b.neutral_deg.as_array().map(|p| p.value.to_radians());
         let muscles = b.muscles.as_array().map(|m| {
-            let mut arm = [0.0; 3];
-            for (j, name) in JOINTS.iter().enumerate() {
-                if let Some(a) = m.arms.get(*name) {
-                    let s = match a.acts {
-                        Action::Extend => 1.0,
-                        Action::Flex => -1.0,
-                    };
-                    arm[j] = s * a.r.value;
+            let geometry = match &m.path {
+                Some(path) => Geometry::Path(crate::path::Path::from_params(path)),
+                None => {
+                    let mut arm = [0.0; 3];
+                    for (j, name) in JOINTS.iter().enumerate() {
+                        if let Some(a) = m.arms.get(*name) {
+                            let s = match a.acts {
+                                Action::Extend => 1.0,
+                                Action::Flex => -1.0,
+                            };
+                            arm[j] = s * a.r.value;
+                        }
+                    }
+                    Geometry::ConstantArms {
+                        x0: m.x0.as_ref().map_or(1.0, |x| x.value),
+                        arm_over_l: arm.map(|r| r / m.length.value),
+                        arm,
+                    }
                 }
-            }
+            };
             Muscle {
                 fmax: m.fmax.value,
-                x0: m.x0.value,
-                arm_over_l: arm.map(|r| r / m.length.value),
-                arm,
+                l_opt: m.length.value,
+                geometry,
+                tendon_slack: m.tendon_slack.as_ref().map_or(0.0, |t| t.value),
+                cos_penn: m
+                    .pennation_deg
+                    .as_ref()
+                    .map_or(1.0, |p| p.value.to_radians().cos()),
             }
         });
         Self {
             curves: Curves::from_params(&b.muscle_model),
             muscles,
             neutral,
+            tendons: b.muscle_model.tendon.as_ref().map(|t| Tendons {
+                kt: t.kt.value,
+                beta: t.fibre_damping.value,
+            }),
+        }
+    }
+
+    /// Musculotendon length (m) and signed moment arms `-d l_MT / d q` (m) of muscle `m`.
+    pub fn path(&self, m: &Muscle, q: &[f64; 3]) -> (f64, [f64; 3]) {
+        match &m.geometry {
+            Geometry::ConstantArms { x0, arm, .. } => {
+                let mut l = m.l_opt * x0 * m.cos_penn + m.tendon_slack;
+                for j in 0..3 {
+                    l -= arm[j] * (q[j] - self.neutral[j]);
+                }
+                (l, *arm)
+            }
+            Geometry::Path(p) => p.length_and_arms(q),
         }
     }
 
     /// Lengths, speeds and forces from joint angles `q` and velocities `qd` (extension
-    /// positive, rad) and activations `a`.
-    pub fn states(&self, q: &[f64; 3], qd: &[f64; 3], a: &[f64; 7]) -> [MuscleState; 7] {
+    /// positive, rad), activations `a` and, with compliant tendons, the fibres' state.
+    pub fn states(
+        &self,
+        q: &[f64; 3],
+        qd: &[f64; 3],
+        a: &[f64; 7],
+        fibres: &Fibres,
+    ) -> [MuscleState; 7] {
         let mut out = [MuscleState::default(); 7];
         for (i, m) in self.muscles.iter().enumerate() {
-            let mut x = m.x0;
-            let mut v = 0.0;
-            for j in 0..3 {
-                x -= m.arm_over_l[j] * (q[j] - self.neutral[j]);
-                v -= m.arm_over_l[j] * qd[j];
-            }
-            let fl = self.curves.fl(x);
-            let f = m.fmax * self.curves.force_with(a[i], x, v, fl);
-            out[i] = MuscleState {
-                a: a[i],
-                x,
-                v,
-                f,
-                fl,
+            out[i] = match (&m.geometry, &self.tendons) {
+                // The paper's muscle, written as it always was (older sets stay
+                // bit-identical).
+                (
+                    Geometry::ConstantArms {
+                        x0,
+                        arm,
+                        arm_over_l,
+                    },
+                    None,
+                ) => {
+                    let mut x = *x0;
+                    let mut v = 0.0;
+                    for j in 0..3 {
+                        x -= arm_over_l[j] * (q[j] - self.neutral[j]);
+                        v -= arm_over_l[j] * qd[j];
+                    }
+                    let fl = self.curves.fl(x);
+                    MuscleState {
+                        a: a[i],
+                        x,
+                        v,
+                        f: m.fmax * self.curves.force_with(a[i], x, v, fl),
+                        fl,
+                        r: *arm,
+                        r_over_l: *arm_over_l,
+                    }
+                }
+                // A rigid tendon on a path: the fibre takes all of the length beyond
+                // the tendon's slack length.
+                (_, None) => {
+                    let (l_mt, r) = self.path(m, q);
+                    let scale = 1.0 / (m.l_opt * m.cos_penn);
+                    let x = (l_mt - m.tendon_slack) * scale;
+                    let r_over_l = r.map(|r| r * scale);
+                    let v = -(0..3).map(|j| r_over_l[j] * qd[j]).sum::<f64>();
+                    let fl = self.curves.fl(x);
+                    MuscleState {
+                        a: a[i],
+                        x,
+                        v,
+                        f: m.fmax * self.curves.force_with(a[i], x, v, fl),
+                        fl,
+                        r,
+                        r_over_l,
+                    }
+                }
+                // A compliant tendon: its stretch gives the force.
+                (_, Some(t)) => {
+                    let (l_mt, r) = self.path(m, q);
+                    let lt = (l_mt - fibres.l[i] * m.cos_penn) / m.tendon_slack;
+                    let x = fibres.l[i] / m.l_opt;
+                    MuscleState {
+                        a: a[i],
+                        x,
+                        v: fibres.v[i],
+                        f: m.fmax * t.force(lt),
+                        fl: self.curves.fl(x),
+                        r,
+                        // The force follows the joints through the tendon's stretch, not
+                        // the fibre's speed: no damping term.
+                        r_over_l: [0.0; 3],
+                    }
+                }
             };
         }
         out
     }
 
+    /// The fibres at rest in posture `q` with no activation: each fibre where its passive
+    /// force balances its tendon's (a slack tendon leaves the fibre at the optimal length
+    /// or shorter, as the path allows).
+    pub fn rest(&self, q: &[f64; 3]) -> Fibres {
+        let mut f = Fibres::default();
+        let Some(t) = self.tendons else { return f };
+        for (i, m) in self.muscles.iter().enumerate() {
+            let (l_mt, _) = self.path(m, q);
+            let residual = |l: f64| {
+                self.curves.fpe(l / m.l_opt)
+                    - t.force((l_mt - l * m.cos_penn) / m.tendon_slack) / m.cos_penn
+            };
+            let (mut lo, mut hi) = (0.0, (l_mt / m.cos_penn).max(0.0));
+            if residual(hi) <= 0.0 || hi <= 0.0 {
+                f.l[i] = hi;
+                continue;
+            }
+            for _ in 0..100 {
+                let mid = 0.5 * (lo + hi);
+                if residual(mid) > 0.0 {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            f.l[i] = 0.5 * (lo + hi);
+        }
+        f
+    }
+
+    /// Advance the fibres of one leg by `dt` (compliant tendons; a no-op with rigid ones):
+    /// backward Euler on the damped equilibrium `f_T / cos(alpha) = a FL FV + FPE + beta v`,
+    /// solved for the new fibre length by Newton's method inside a bracket.
+    pub fn advance(&self, fibres: &mut Fibres, q: &[f64; 3], a: &[f64; 7], dt: f64) {
+        let Some(t) = self.tendons else { return };
+        let c = &self.curves;
+        for (i, m) in self.muscles.iter().enumerate() {
+            let (l_mt, _) = self.path(m, q);
+            let (l_n, l0, cos, lts) = (fibres.l[i], m.l_opt, m.cos_penn, m.tendon_slack);
+            let speed = |l: f64| (l - l_n) / (l0 * dt);
+            // R(l), increasing in l: fibre force minus tendon force, at the new length.
+            let residual = |l: f64| {
+                let (x, v) = (l / l0, speed(l));
+                a[i] * c.fl(x) * c.fv(x, v) + c.fpe(x) + t.beta * v
+                    - t.force((l_mt - l * cos) / lts) / cos
+            };
+            // Its slope, without the small terms of FL and FPE in x.
+            let slope = |l: f64| {
+                let (x, v) = (l / l0, speed(l));
+                (a[i] * c.fl(x) * c.fv_slope(x, v) + t.beta) / (l0 * dt)
+                    + t.slope((l_mt - l * cos) / lts) / lts
+            };
+            // The bracket: at a vanishing length the fibre shortens faster than it can
+            // pull (R < 0); once the tendon is slack and the fibre no shorter, R >= 0.
+            let (mut lo, mut hi) = (1e-9 * l0, l_n.max(l_mt / cos).max(1e-9 * l0) + 1e-9 * l0);
+            let mut l = l_n.clamp(lo, hi);
+            for _ in 0..40 {
+                let r = residual(l);
+                if r > 0.0 {
+                    hi = l;
+                } else {
+                    lo = l;
+                }
+                let mut next = l - r / slope(l);
+                if !(next > lo && next < hi) {
+                    next = 0.5 * (lo + hi);
+                }
+                if (next - l).abs() <= 1e-13 * l0 {
+                    l = next;
+                    break;
+                }
+                l = next;
+            }
+            fibres.v[i] = speed(l);
+            fibres.l[i] = l;
+        }
+    }
+
     /// Joint-space damping of the muscles, diagonal part: `-d tau_j / d qd_j` (N m s/rad).
-    /// Zero where a muscle's force is clamped at zero.
+    /// Zero where a muscle's force is clamped at zero, and through a compliant tendon.
     pub fn joint_damping(&self, states: &[MuscleState; 7]) -> [f64; 3] {
         let mut c = [0.0; 3];
         for (m, s) in self.muscles.iter().zip(states) {
@@ -197,8 +439,8 @@ impl MuscleSet {
             }
             let df_dv = m.fmax * s.a * s.fl * self.curves.fv_slope(s.x, s.v);
             for j in 0..3 {
-                // v = -sum_k arm_over_l[k] qd_k, tau_j = sum arm[j] f
-                c[j] += m.arm[j] * m.arm_over_l[j] * df_dv;
+                // v = -sum_k r_over_l[k] qd_k, tau_j = sum r[j] f
+                c[j] += s.r[j] * s.r_over_l[j] * df_dv;
             }
         }
         c
@@ -207,9 +449,9 @@ impl MuscleSet {
     /// Joint torques (extension positive, N m) from muscle forces.
     pub fn torques(&self, states: &[MuscleState; 7]) -> [f64; 3] {
         let mut tau = [0.0; 3];
-        for (m, s) in self.muscles.iter().zip(states) {
+        for s in states {
             for j in 0..3 {
-                tau[j] += m.arm[j] * s.f;
+                tau[j] += s.r[j] * s.f;
             }
         }
         tau
@@ -236,6 +478,72 @@ mod tests {
         // x = 0.8: 0.8^2.3 = 0.59857; (0.40143 / 1.26)^1.62 = 0.156771; exp(-0.156771)
         close(c.fl(0.8), 0.854_899_4, 1e-6);
         assert!(c.fl(1.2) < 1.0 && c.fl(0.6) < c.fl(0.8));
+    }
+
+    #[test]
+    fn no_active_force_below_the_floor() {
+        let mut c = spec_set().curves;
+        // The old clamp: a fibre of no length still pulls with half its isometric force.
+        close(c.fl(0.0), (-(1.0_f64 / 1.26).powf(1.62)).exp(), 1e-12);
+        assert!(c.fl(-0.2) > 0.5);
+        c.fl_floor = Some((0.5, 0.25));
+        for x in [-0.2, 0.0, 0.3, 0.5] {
+            assert_eq!(c.fl(x), 0.0, "x = {x}");
+            assert_eq!(
+                c.force(1.0, x, 0.0),
+                c.fpe(x),
+                "only passive force at x = {x}"
+            );
+        }
+        // Halfway up the ramp: smoothstep(0.5) = 0.5 of the BSL value.
+        let bsl = (-((0.625_f64.powf(2.3) - 1.0) / 1.26).abs().powf(1.62)).exp();
+        close(c.fl(0.625), 0.5 * bsl, 1e-12);
+        // Above the ramp the curve is the BSL curve, unchanged.
+        close(c.fl(0.8), 0.854_899_4, 1e-6);
+        close(c.fl(1.0), 1.0, 1e-15);
+        // Continuous and monotonic up the ramp.
+        let mut last = 0.0;
+        for i in 0..=100 {
+            let f = c.fl(0.5 + 0.3 * i as f64 / 100.0);
+            assert!(f >= last, "monotonic");
+            assert!(f - last < 0.03, "continuous");
+            last = f;
+        }
+    }
+
+    #[test]
+    fn compliant_fibres_settle_where_fibre_and_tendon_forces_balance() {
+        let set = MuscleSet::from_params(&ParamSet::named("cat-leg").unwrap().body);
+        let t = set.tendons.expect("cat-leg has compliant tendons");
+        let q = set.neutral;
+        let mut fib = set.rest(&q);
+        let a = [0.0, 0.3, 0.6, 1.0, 0.5, 0.2, 0.8];
+        for _ in 0..8000 {
+            set.advance(&mut fib, &q, &a, 0.25e-3);
+        }
+        let s = set.states(&q, &[0.0; 3], &a, &fib);
+        for (i, m) in set.muscles.iter().enumerate() {
+            let c = &set.curves;
+            let fibre = m.fmax * (a[i] * c.fl(s[i].x) * c.fv(s[i].x, 0.0) + c.fpe(s[i].x));
+            assert!(
+                fib.v[i].abs() < 1e-6,
+                "muscle {i} still moving: {}",
+                fib.v[i]
+            );
+            assert!(
+                (s[i].f - fibre * m.cos_penn).abs() < 1e-6 * m.fmax,
+                "muscle {i}: tendon {} vs fibre {}",
+                s[i].f,
+                fibre * m.cos_penn
+            );
+            assert!(s[i].x > 0.0);
+            // An active muscle stretches its tendon past its slack length.
+            let (l_mt, _) = set.path(m, &q);
+            if a[i] > 0.0 && s[i].f > 1.0 {
+                assert!(l_mt - fib.l[i] * m.cos_penn > m.tendon_slack);
+            }
+        }
+        assert!(t.force(1.0) == 0.0 && t.force(1.049) > 0.9 && t.force(1.049) < 1.2);
     }
 
     #[test]
@@ -273,15 +581,15 @@ mod tests {
         let n = set.neutral;
         let a = [0.5; 7];
         let qd = [0.3, -0.2, 0.1];
-        let s = set.states(&n, &qd, &a);
+        let s = set.states(&n, &qd, &a, &Fibres::default());
         let c = set.joint_damping(&s);
         for j in 0..3 {
             let h = 1e-6;
             let (mut up, mut dn) = (qd, qd);
             up[j] += h;
             dn[j] -= h;
-            let tu = set.torques(&set.states(&n, &up, &a))[j];
-            let td = set.torques(&set.states(&n, &dn, &a))[j];
+            let tu = set.torques(&set.states(&n, &up, &a, &Fibres::default()))[j];
+            let td = set.torques(&set.states(&n, &dn, &a, &Fibres::default()))[j];
             close(c[j], -(tu - td) / (2.0 * h), 1e-5);
             assert!(c[j] > 0.0);
         }
@@ -304,18 +612,23 @@ mod tests {
         let n = set.neutral;
         // IP (hip flexor, r 0.010, L 0.040): hip extended by 0.1 rad lengthens it by 0.025.
         let q = [n[0] + 0.1, n[1], n[2]];
-        let s = set.states(&q, &[0.0; 3], &[0.0; 7]);
+        let s = set.states(&q, &[0.0; 3], &[0.0; 7], &Fibres::default());
         close(s[0].x, 0.85 + 0.025, 1e-12);
         // AB (hip extensor, r 0.020, L 0.060) shortens by 0.1 * 0.02 / 0.06
         close(s[1].x, 0.85 - 0.1 / 3.0, 1e-12);
         // PB spans hip (extends) and knee (flexes): knee extension lengthens it.
-        let s = set.states(&[n[0], n[1] + 0.2, n[2]], &[0.0, 1.0, 0.0], &[0.0; 7]);
+        let s = set.states(
+            &[n[0], n[1] + 0.2, n[2]],
+            &[0.0, 1.0, 0.0],
+            &[0.0; 7],
+            &Fibres::default(),
+        );
         close(s[2].x, 0.85 + 0.2 * 0.015 / 0.070, 1e-12);
         close(s[2].v, 0.015 / 0.070, 1e-12);
         // Fully active VL at neutral: f = 160 * FL(0.85) * 1 + passive; knee torque r f.
         let mut a = [0.0; 7];
         a[3] = 1.0;
-        let s = set.states(&n, &[0.0; 3], &a);
+        let s = set.states(&n, &[0.0; 3], &a, &Fibres::default());
         let c = set.curves;
         close(s[3].f, 160.0 * (c.fl(0.85) + c.fpe(0.85)), 1e-9);
         let tau = set.torques(&s);

@@ -247,6 +247,33 @@ pub struct MuscleModelP {
     pub k1: P,
     pub lr1: P,
     pub xmax: P,
+    /// The physical end of the active force-length relation (issue 29). None: the BSL curve
+    /// as written, with x clamped at 0, where it still gives 0.50 of isometric force (the
+    /// older sets keep this, and their JSON and hash stay as they were).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fl_floor: Option<FlFloorP>,
+    /// Series-elastic tendons (issue 29); none: rigid tendons, the paper's structure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tendon: Option<TendonModelP>,
+}
+
+/// The compliant tendon's constants (`crate::muscle::Tendons`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TendonModelP {
+    /// Stiffness of the De Groote et al. (2016) tendon curve.
+    pub kt: P,
+    /// Fibre damping (normalised force per optimal length per second).
+    pub fibre_damping: P,
+}
+
+/// Active force is zero below `x_min` optimal lengths and joins the BSL curve at
+/// `x_min + width` through a smoothstep (C1: no kink for the integrator).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlFloorP {
+    pub x_min: P,
+    pub width: P,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -267,10 +294,25 @@ pub struct ArmP {
 #[serde(deny_unknown_fields)]
 pub struct MuscleP {
     pub fmax: P,
+    /// Optimal fibre length (m).
     pub length: P,
-    pub x0: P,
-    /// Lever arm per spanned joint (`hip`, `knee`, `ankle`).
+    /// Normalised fibre length at the neutral posture, with constant lever arms (the
+    /// paper's geometry); none with an anatomical `path`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x0: Option<P>,
+    /// Constant lever arm per spanned joint (`hip`, `knee`, `ankle`); empty with a `path`.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub arms: BTreeMap<String, ArmP>,
+    /// Tendon slack length (m): with an anatomical path or compliant tendons.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tendon_slack: Option<P>,
+    /// Pennation angle (deg), constant (rigid pennation); none: 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pennation_deg: Option<P>,
+    /// Musculotendon path from a cat hind-limb model's geometry (issue 29); none: the
+    /// constant lever arms above.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<crate::path::PathP>,
 }
 
 /// The seven muscles, in the canonical order of [`crate::MUSCLES`].
@@ -376,6 +418,9 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     // physio-p9; a copy likewise).
     ("physio-p10", include_str!("../params/physio-p10.json")),
     ("oscillator", include_str!("../params/oscillator.json")),
+    // The cat's leg (issue 29): Model 3's muscles, paths and tendons under physio-p10's
+    // controller, untuned (written by docs/anatomy/fit_paths.py).
+    ("cat-leg", include_str!("../params/cat-leg.json")),
 ];
 
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).
@@ -452,6 +497,19 @@ impl ParamSet {
             positive(&s.mass, &format!("body.segments.{name}.mass.value"))?;
         }
         positive(&self.sim.fall.stall_s, "sim.fall.stall_s.value")?;
+        if let Some(f) = &self.body.muscle_model.fl_floor {
+            let path = "body.muscle_model.fl_floor";
+            if !(0.0..1.0).contains(&f.x_min.value) {
+                return Err(err(format!("{path}.x_min.value"), "must be in [0, 1)"));
+            }
+            positive(&f.width, &format!("{path}.width.value"))?;
+            if f.x_min.value + f.width.value > 1.0 {
+                return Err(err(
+                    format!("{path}.width.value"),
+                    "x_min + width must not pass the optimal length 1",
+                ));
+            }
+        }
         positive(&self.body.ground.contact_hz, "body.ground.contact_hz.value")?;
         positive(
             &self.body.ground.contact_damping_ratio,
@@ -460,6 +518,43 @@ impl ParamSet {
         for (name, m) in crate::MUSCLES.iter().zip(self.body.muscles.as_array()) {
             positive(&m.fmax, &format!("body.muscles.{name}.fmax.value"))?;
             positive(&m.length, &format!("body.muscles.{name}.length.value"))?;
+            let tendon_needed = m.path.is_some() || self.body.muscle_model.tendon.is_some();
+            match (&m.path, &m.x0, m.arms.is_empty()) {
+                (Some(_), None, true) | (None, Some(_), _) => {}
+                (Some(_), ..) => {
+                    return Err(err(
+                        format!("body.muscles.{name}.path"),
+                        "a muscle with a path has no x0 and no constant arms",
+                    ))
+                }
+                (None, None, _) => {
+                    return Err(err(
+                        format!("body.muscles.{name}.x0"),
+                        "needed with constant lever arms (or give a path)",
+                    ))
+                }
+            }
+            match &m.tendon_slack {
+                Some(t) => positive(t, &format!("body.muscles.{name}.tendon_slack.value"))?,
+                None if tendon_needed => {
+                    return Err(err(
+                        format!("body.muscles.{name}.tendon_slack"),
+                        "needed with a path or compliant tendons",
+                    ))
+                }
+                None => {}
+            }
+            if let Some(p) = &m.pennation_deg {
+                if !(0.0..60.0).contains(&p.value) {
+                    return Err(err(
+                        format!("body.muscles.{name}.pennation_deg.value"),
+                        "must be in [0, 60) deg",
+                    ));
+                }
+            }
+            if let Some(p) = &m.path {
+                p.validate(&format!("body.muscles.{name}.path"))?;
+            }
             for joint in m.arms.keys() {
                 if !crate::JOINTS.contains(&joint.as_str()) {
                     return Err(err(
@@ -606,6 +701,7 @@ fn resolve_overlay(
         }
     }
     for (path, new) in overrides {
+        insert_optional(&mut out, &path);
         let slot = lookup_mut(&mut out, &path).ok_or_else(|| {
             err(
                 format!("overrides.{path}"),
@@ -622,6 +718,17 @@ fn resolve_overlay(
         obj.insert(key.to_string(), v);
     }
     Ok(out)
+}
+
+/// Make room for a field the base set leaves out (an optional one, skipped when none), so
+/// that an overlay can set it; a name the set does not have is refused when it is read.
+fn insert_optional(v: &mut serde_json::Value, path: &str) {
+    let Some((parent, key)) = path.rsplit_once('.') else {
+        return;
+    };
+    if let Some(obj) = lookup_mut(v, parent).and_then(|p| p.as_object_mut()) {
+        obj.entry(key).or_insert(serde_json::Value::Null);
+    }
 }
 
 /// Walk a dotted path; keys may themselves contain `/` and ` -> ` but not `.`.
@@ -654,7 +761,7 @@ mod tests {
         assert_eq!(s.controller.npg.synapses["F/PF -> F/T1"].value, 2.0);
         assert_eq!(s.controller.moss.pathways[&9].kp.value, 2.0);
         assert!(s.controller.moss.pathways[&10].ti_gain.is_none());
-        assert_eq!(s.body.muscles.pb.x0.source, Source::Paper);
+        assert_eq!(s.body.muscles.pb.x0.as_ref().unwrap().source, Source::Paper);
         assert_eq!(s.body.muscles.ip.fmax.source, Source::Fallback);
     }
 

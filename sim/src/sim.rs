@@ -11,7 +11,7 @@ use crate::body::{Body, Pose2};
 use crate::controller::{LegController, Phase};
 use crate::gait::Gait;
 use crate::mechanics::{LegSample, Mechanics, MechanicsReport};
-use crate::muscle::{MuscleSet, MuscleState};
+use crate::muscle::{Fibres, MuscleSet, MuscleState};
 use crate::network::Sensors;
 use crate::params::{ParamError, ParamSet};
 use serde::Serialize;
@@ -290,6 +290,8 @@ pub struct Simulation {
     dt: f64,
     body: Body,
     muscles: MuscleSet,
+    /// The fibres' state with compliant tendons (unused with rigid ones).
+    fibres: [Fibres; 2],
     lcs: [LegController; 2],
     acts: [[f64; 7]; 2],
     last: [[MuscleState; 7]; 2],
@@ -359,11 +361,13 @@ impl Simulation {
             params.sim.solver_iterations.value as usize,
         );
         let muscles = MuscleSet::from_params(&params.body);
+        let fibres = [0, 1].map(|leg| muscles.rest(&body.joints(leg).0));
         let neuron_names = leg_neuron_names(&lc);
         let mut sim = Self {
             dt,
             body,
             muscles,
+            fibres,
             lcs: [lc.clone(), lc],
             acts: [[0.0; 7]; 2],
             last: [[MuscleState::default(); 7]; 2],
@@ -532,7 +536,9 @@ impl Simulation {
     }
 
     fn sensors(&self, leg: usize, q: &[f64; 3], qd: &[f64; 3]) -> ([MuscleState; 7], Sensors) {
-        let ms = self.muscles.states(q, qd, &self.acts[leg]);
+        let ms = self
+            .muscles
+            .states(q, qd, &self.acts[leg], &self.fibres[leg]);
         let sensors = Sensors {
             x: ms.map(|m| m.x),
             v: ms.map(|m| m.v),
@@ -588,6 +594,8 @@ impl Simulation {
         for leg in 0..2 {
             let (q, qd) = self.body.joints(leg);
             let (ms, s) = self.sensors(leg, &q, &qd);
+            self.muscles
+                .advance(&mut self.fibres[leg], &q, &self.acts[leg], self.dt);
             // Semi-implicit: the solver integrates each joint's damping (passive, and the
             // linearised force-velocity damping of its muscles) implicitly; the explicit
             // torque is the remainder, so the total at the current state is exact.
@@ -662,7 +670,10 @@ impl Simulation {
             let toe = self.body.toe(l)[1] - self.toe_radius;
             self.gait.toe_height(l, toe);
             let phase = self.lcs[l].phase();
+            let sn = self.lcs[l].npg_sensors();
+            self.mechanics.add_sensors(self.dt, phase, &sn);
             if phase != self.phase[l] {
+                self.mechanics.add_sensor_switch(self.phase[l], &sn);
                 self.phase[l] = phase;
                 if phase == Phase::F {
                     self.gait.flexor_onset(l, t);

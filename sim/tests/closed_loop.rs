@@ -334,7 +334,7 @@ fn muscles_see_the_true_joint_velocities() {
         sim.step();
         let o = sim.observe();
         for (l, (q, qd)) in before.iter().enumerate() {
-            let expected = muscles.states(q, qd, &[0.0; 7]);
+            let expected = muscles.states(q, qd, &[0.0; 7], &Default::default());
             for (m, e) in o.legs[l].muscles.iter().zip(expected) {
                 worst = worst.max((m.v - e.v).abs());
             }

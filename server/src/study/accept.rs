@@ -201,7 +201,120 @@ pub fn checks(params: &ParamSet) -> Result<Vec<Check>> {
     out.push(psi_step_check(params)?);
     out.extend(swing_checks(&study));
     out.extend(numerics_checks(&runs));
+    out.extend(cat_leg_checks(params, &bounds, &study));
     Ok(out)
+}
+
+/// The PEP sensor gates the stance (silent for part of it, active when it ends).
+const PEP_SILENT_SHARE: f64 = 0.25;
+const PEP_ACTIVE_AT_SWITCH: f64 = 0.80;
+/// Each fibre inside its operating range this share of the time.
+const FIBRE_IN_RANGE_SHARE: f64 = 0.95;
+/// Ranges of motion at Psi 0.15-0.45 (deg): hip, knee, ankle.
+const ROM_DEG: [(f64, f64); 3] = [(30.0, 60.0), (25.0, 65.0), (25.0, 65.0)];
+/// "At the edge": within this share of the range's width of an end.
+const EDGE_SHARE: f64 = 0.01;
+
+/// Issue 29's checks of a cat's leg: the PEP sensor gates the stance, the fibres work
+/// where fibres can, the joints sweep a cat's ranges, and no value sits at the edge of a
+/// range no cat data defines.
+fn cat_leg_checks(
+    params: &ParamSet,
+    bounds: &felis_sim::bounds::Bounds,
+    study: &[&Report],
+) -> [Check; 4] {
+    let pep = |r: &Report| r.mechanics.npg_sensors.get("E/PF").cloned();
+    let pep_ok = study.iter().all(|r| {
+        pep(r).is_some_and(|s| {
+            s.silent_share.is_some_and(|x| x >= PEP_SILENT_SHARE)
+                && s.active_at_switch_share
+                    .is_some_and(|x| x >= PEP_ACTIVE_AT_SWITCH)
+        })
+    });
+    let op = &bounds.operating_length;
+    // The muscle that spends most time outside its range, per Psi.
+    let worst_outside = |r: &Report| {
+        r.mechanics
+            .muscles
+            .iter()
+            .map(|(n, m)| (*n, m.outside_range_share))
+            .fold(("-", 0.0), |a, b| if b.1 > a.1 { b } else { a })
+    };
+    let fibres_ok = study
+        .iter()
+        .all(|r| worst_outside(r).1 <= 1.0 - FIBRE_IN_RANGE_SHARE);
+    let rom_study: Vec<&&Report> = study.iter().filter(|r| r.psi >= 0.15 - 1e-9).collect();
+    let joints = ["hip", "knee", "ankle"];
+    let rom_ok = rom_study.iter().all(|r| {
+        joints.iter().zip(ROM_DEG).all(|(j, (lo, hi))| {
+            r.mechanics.joints[j]
+                .range_deg
+                .is_some_and(|x| (lo..=hi).contains(&x))
+        })
+    });
+    let edge = bounds.at_uncited_edge(params, EDGE_SHARE);
+    [
+        check(
+            format!(
+                "the PEP sensor (PF of E on x_IP) gates the stance, Psi 0.05-0.45: silent for at least {:.0} % of the extensor phase, active at {:.0} % or more of the switches to F",
+                100.0 * PEP_SILENT_SHARE,
+                100.0 * PEP_ACTIVE_AT_SWITCH
+            ),
+            format!(
+                "silent {} %; active at the switch {} %",
+                listed(study.iter().map(|r| pep(r).and_then(|s| s.silent_share)), 100.0, 0),
+                listed(
+                    study
+                        .iter()
+                        .map(|r| pep(r).and_then(|s| s.active_at_switch_share)),
+                    100.0,
+                    0
+                ),
+            ),
+            pep_ok,
+        ),
+        check(
+            format!(
+                "every fibre within {}-{} of its optimal length at least {:.0} % of the time, Psi 0.05-0.45",
+                op.lo,
+                op.hi,
+                100.0 * FIBRE_IN_RANGE_SHARE
+            ),
+            study
+                .iter()
+                .map(|r| {
+                    let (n, x) = worst_outside(r);
+                    format!("{}: {n} {:.0} % outside", r.psi, 100.0 * x)
+                })
+                .collect::<Vec<_>>()
+                .join("; "),
+            fibres_ok,
+        ),
+        check(
+            "ranges of motion at Psi 0.15-0.45: hip 30-60 deg, knee and ankle 25-65 deg",
+            rom_study
+                .iter()
+                .map(|r| {
+                    format!(
+                        "{}: {}",
+                        r.psi,
+                        listed(joints.iter().map(|j| r.mechanics.joints[j].range_deg), 1.0, 0)
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; "),
+            rom_ok,
+        ),
+        check(
+            "no value at the edge of a range without a literature source",
+            if edge.is_empty() {
+                "none".to_string()
+            } else {
+                edge.join(", ")
+            },
+            edge.is_empty(),
+        ),
+    ]
 }
 
 fn bounds_check(params: &ParamSet, bounds: &felis_sim::bounds::Bounds) -> Check {
@@ -677,15 +790,19 @@ mod tests {
     /// to fail (README, "The default set"), which are listed so that they stay visible.
     #[test]
     fn the_default_set_passes_all_but_its_known_failures() {
-        const KNOWN_FAILURES: [&str; 4] = [
+        const KNOWN_FAILURES: [&str; 7] = [
             "every fibre within",
             "the NPG's hip sensors keep their meaning",
             "at most 0.15 m/s at Psi 0.05",
             "at least 0.80 m/s at Psi 0.45",
+            // Issue 29's checks of a cat's leg, which physio-p10's body cannot pass.
+            "the PEP sensor",
+            "ranges of motion",
+            "no value at the edge",
         ];
         let set = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();
         let checks = checks(&set).unwrap();
-        assert_eq!(checks.len(), 18);
+        assert_eq!(checks.len(), 22);
         for c in &checks {
             let known = KNOWN_FAILURES.iter().any(|k| c.check.starts_with(k));
             assert!(c.pass || known, "{}: {}", c.check, c.measured);

@@ -1,0 +1,139 @@
+//! The cat-leg body's muscle paths against their source (issue 29): the lengths and moment
+//! arms the shipped polynomial paths give, compared with the ones Model 3's own geometry
+//! gives (sim/params/anatomy/lumped-7.json, written by docs/anatomy/derive_lumped.py) over
+//! the cat's walking range of each joint.
+
+use felis_sim::muscle::MuscleSet;
+use felis_sim::{ParamSet, JOINTS, MUSCLES};
+use serde_json::Value;
+
+const LUMPED: &str = include_str!("../params/anatomy/lumped-7.json");
+
+/// The joints' ranges in the measured cat cycle (deg, Felis's convention; docs/anatomy).
+const WALKING_DEG: [(f64, f64); 3] = [(20.0, 70.0), (80.0, 135.0), (90.0, 145.0)];
+
+/// Per muscle: the largest length error (m) and the RMS error of its moment arms over
+/// their RMS size, over the source's table rows inside the walking range.
+fn errors(set: &ParamSet) -> Vec<(&'static str, f64, f64)> {
+    let lumped: Value = serde_json::from_str(LUMPED).unwrap();
+    let muscles = MuscleSet::from_params(&set.body);
+    let neutral = muscles.neutral;
+    MUSCLES
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let src = lumped["muscles"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|m| m["name"] == *name)
+                .unwrap();
+            let joints: Vec<usize> = src["geometry"]["joints"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|j| JOINTS.iter().position(|n| j == n).unwrap())
+                .collect();
+            let table = if joints.len() == 1 {
+                &src["table_1d"][JOINTS[joints[0]]]
+            } else {
+                &src["table_2d"]
+            };
+            let cols: Vec<&str> = table["columns"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| c.as_str().unwrap())
+                .collect();
+            let col = |n: &str| cols.iter().position(|c| *c == n).unwrap();
+            let (mut worst_l, mut err2, mut size2) = (0.0_f64, 0.0, 0.0);
+            for row in table["rows"].as_array().unwrap() {
+                let mut q = neutral;
+                let mut inside = true;
+                for (k, &j) in joints.iter().enumerate() {
+                    let deg = row[k].as_f64().unwrap();
+                    inside &= (WALKING_DEG[j].0..=WALKING_DEG[j].1).contains(&deg);
+                    q[j] = deg.to_radians();
+                }
+                if !inside {
+                    continue;
+                }
+                let (l, r) = muscles.path(&muscles.muscles[i], &q);
+                worst_l = worst_l.max((l - row[col("l_mt_m")].as_f64().unwrap()).abs());
+                for &j in &joints {
+                    let want = row[col(&format!("r_{}_m", JOINTS[j]))].as_f64().unwrap();
+                    err2 += (r[j] - want).powi(2);
+                    size2 += want * want;
+                }
+            }
+            (*name, worst_l, (err2 / size2).sqrt())
+        })
+        .collect()
+}
+
+#[test]
+fn the_cat_legs_paths_follow_their_source() {
+    let set = ParamSet::named("cat-leg").unwrap();
+    for (name, dl, dr) in errors(&set) {
+        eprintln!(
+            "{name}: length within {:.3} mm, arms {:.2} % RMS",
+            1e3 * dl,
+            100.0 * dr
+        );
+        assert!(dl < 0.3e-3, "{name}: length off its source by {dl} m");
+        assert!(dr < 0.05, "{name}: moment arms off their source by {dr}");
+    }
+}
+
+#[test]
+fn a_moment_arm_ten_percent_off_its_source_is_caught() {
+    let set = ParamSet::named("cat-leg").unwrap();
+    for (i, name) in MUSCLES.iter().enumerate() {
+        // Every term but the constant scaled by 1.1: the same length at neutral, every
+        // moment arm 10 % longer.
+        let mut bad = set.clone();
+        let m = &mut bad.body.muscles;
+        let muscle = [
+            &mut m.ip, &mut m.ab, &mut m.pb, &mut m.vl, &mut m.gas, &mut m.ta, &mut m.sol,
+        ][i]
+            .path
+            .as_mut()
+            .unwrap();
+        for t in &mut muscle.terms {
+            let n = t.len() - 1;
+            if t[..n].iter().any(|e| *e > 0.0) {
+                t[n] *= 1.1;
+            }
+        }
+        let e = errors(&bad);
+        assert!(
+            e[i].2 >= 0.05,
+            "{name}: a 10 % error went unseen ({})",
+            e[i].2
+        );
+    }
+}
+
+#[test]
+fn the_tendon_switch_is_not_ignored() {
+    // The same body with rigid tendons walks differently: the fibres' lengths differ.
+    use felis_sim::Simulation;
+    let set = ParamSet::named("cat-leg").unwrap();
+    let mut rigid = set.clone();
+    rigid.body.muscle_model.tendon = None;
+    let run = |p: ParamSet| {
+        let mut sim = Simulation::new(p).unwrap();
+        sim.set_psi(0.25).unwrap();
+        for _ in 0..2000 {
+            sim.step();
+        }
+        sim.observe().legs[0].muscles.map(|m| m.x)
+    };
+    let (a, b) = (run(set), run(rigid));
+    let differ = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| (*x - *y).abs() > 1e-3)
+        .count();
+    assert!(differ >= 3, "compliant {a:?} vs rigid {b:?}");
+}
