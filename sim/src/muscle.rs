@@ -162,11 +162,14 @@ pub struct MuscleState {
     pub r: [f64; 3],
     #[serde(skip)]
     pub r_over_l: [f64; 3],
+    /// Musculotendon length (m), kept for the compliant tendon's step.
+    #[serde(skip)]
+    pub l_mt: f64,
 }
 
 /// Series-elastic tendons (issue 29; the paper's own remedy for its speed ceiling,
 /// sec. 6.3): the tendon curve of De Groote et al. (2016, Ann Biomed Eng 44:2922),
-/// `f_T = 0.2 exp(kT (l_T / l_Ts - 0.995)) - 0.25` (clipped at 0), in series with the
+/// `f_T = 0.2 exp(kT (l_T / l_Ts - 0.995)) - 0.25` (clipped at 0; linear past fmax), in series with the
 /// fibre, in the damped-equilibrium form of Millard et al. (2013, J Biomech Eng
 /// 135:021005) with rigid pennation: `f_T / cos(alpha) = a FL FV + FPE + beta v`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -177,14 +180,28 @@ pub struct Tendons {
 }
 
 impl Tendons {
+    /// The normalised tendon length where the curve reaches fmax; beyond it the curve goes
+    /// on along its tangent (linear, as tendons are past their toe region; Zajac 1989), so
+    /// that a fibre that cannot follow a fast joint never meets an exponential force.
+    fn l_fmax(&self) -> f64 {
+        0.995 + 6.25f64.ln() / self.kt
+    }
+
     /// Normalised tendon force at normalised tendon length `lt` (l_T / l_Ts).
     pub fn force(&self, lt: f64) -> f64 {
-        (0.2 * (self.kt * (lt - 0.995)).exp() - 0.25).max(0.0)
+        let l1 = self.l_fmax();
+        if lt > l1 {
+            1.0 + 1.25 * self.kt * (lt - l1)
+        } else {
+            (0.2 * (self.kt * (lt - 0.995)).exp() - 0.25).max(0.0)
+        }
     }
 
     /// d force / d lt.
     fn slope(&self, lt: f64) -> f64 {
-        if self.force(lt) > 0.0 {
+        if lt > self.l_fmax() {
+            1.25 * self.kt
+        } else if self.force(lt) > 0.0 {
             0.2 * self.kt * (self.kt * (lt - 0.995)).exp()
         } else {
             0.0
@@ -308,6 +325,7 @@ impl MuscleSet {
                         fl,
                         r: *arm,
                         r_over_l: *arm_over_l,
+                        l_mt: 0.0,
                     }
                 }
                 // A rigid tendon on a path: the fibre takes all of the length beyond
@@ -327,6 +345,7 @@ impl MuscleSet {
                         fl,
                         r,
                         r_over_l,
+                        l_mt,
                     }
                 }
                 // A compliant tendon: its stretch gives the force.
@@ -344,6 +363,7 @@ impl MuscleSet {
                         // The force follows the joints through the tendon's stretch, not
                         // the fibre's speed: no damping term.
                         r_over_l: [0.0; 3],
+                        l_mt,
                     }
                 }
             };
@@ -381,50 +401,52 @@ impl MuscleSet {
         f
     }
 
-    /// Advance the fibres of one leg by `dt` (compliant tendons; a no-op with rigid ones):
-    /// backward Euler on the damped equilibrium `f_T / cos(alpha) = a FL FV + FPE + beta v`,
-    /// solved for the new fibre length by Newton's method inside a bracket.
-    pub fn advance(&self, fibres: &mut Fibres, q: &[f64; 3], a: &[f64; 7], dt: f64) {
+    /// Advance the fibres of one leg by `dt` (compliant tendons; a no-op with rigid ones),
+    /// from the lengths `states` computed this step: backward Euler on the damped
+    /// equilibrium `f_T / cos(alpha) = a FL FV + FPE + beta v` in the fibre's speed and the
+    /// tendon's stretch (the stiff parts), with FL and FPE at the step's start (they change
+    /// little in one step); solved for the new fibre length by Newton's method in a bracket,
+    /// from the last step's speed.
+    pub fn advance(&self, fibres: &mut Fibres, states: &[MuscleState; 7], dt: f64) {
         let Some(t) = self.tendons else { return };
         let c = &self.curves;
         for (i, m) in self.muscles.iter().enumerate() {
-            let (l_mt, _) = self.path(m, q);
+            let s = &states[i];
             let (l_n, l0, cos, lts) = (fibres.l[i], m.l_opt, m.cos_penn, m.tendon_slack);
-            let speed = |l: f64| (l - l_n) / (l0 * dt);
-            // R(l), increasing in l: fibre force minus tendon force, at the new length.
+            let (x, a_fl, fpe) = (s.x, s.a * s.fl, c.fpe(s.x));
+            let per_speed = 1.0 / (l0 * dt);
+            // R(l), increasing in l: fibre force minus tendon force at the new length, and
+            // its slope.
             let residual = |l: f64| {
-                let (x, v) = (l / l0, speed(l));
-                a[i] * c.fl(x) * c.fv(x, v) + c.fpe(x) + t.beta * v
-                    - t.force((l_mt - l * cos) / lts) / cos
-            };
-            // Its slope, without the small terms of FL and FPE in x.
-            let slope = |l: f64| {
-                let (x, v) = (l / l0, speed(l));
-                (a[i] * c.fl(x) * c.fv_slope(x, v) + t.beta) / (l0 * dt)
-                    + t.slope((l_mt - l * cos) / lts) / lts
+                let v = (l - l_n) * per_speed;
+                let lt = (s.l_mt - l * cos) / lts;
+                let r = a_fl * c.fv(x, v) + fpe + t.beta * v - t.force(lt) / cos;
+                let slope = (a_fl * c.fv_slope(x, v) + t.beta) * per_speed + t.slope(lt) / lts;
+                (r, slope)
             };
             // The bracket: at a vanishing length the fibre shortens faster than it can
             // pull (R < 0); once the tendon is slack and the fibre no shorter, R >= 0.
-            let (mut lo, mut hi) = (1e-9 * l0, l_n.max(l_mt / cos).max(1e-9 * l0) + 1e-9 * l0);
-            let mut l = l_n.clamp(lo, hi);
+            let tiny = 1e-9 * l0;
+            let (mut lo, mut hi) = (tiny, l_n.max(s.l_mt / cos).max(tiny) + tiny);
+            let mut l = (l_n + fibres.v[i] * l0 * dt).clamp(lo, hi);
             for _ in 0..40 {
-                let r = residual(l);
+                let (r, slope) = residual(l);
                 if r > 0.0 {
                     hi = l;
                 } else {
                     lo = l;
                 }
-                let mut next = l - r / slope(l);
+                let mut next = l - r / slope;
                 if !(next > lo && next < hi) {
                     next = 0.5 * (lo + hi);
                 }
-                if (next - l).abs() <= 1e-13 * l0 {
-                    l = next;
+                let done = (next - l).abs() <= 1e-12 * l0;
+                l = next;
+                if done {
                     break;
                 }
-                l = next;
             }
-            fibres.v[i] = speed(l);
+            fibres.v[i] = (l - l_n) * per_speed;
             fibres.l[i] = l;
         }
     }
@@ -519,7 +541,8 @@ mod tests {
         let mut fib = set.rest(&q);
         let a = [0.0, 0.3, 0.6, 1.0, 0.5, 0.2, 0.8];
         for _ in 0..8000 {
-            set.advance(&mut fib, &q, &a, 0.25e-3);
+            let s = set.states(&q, &[0.0; 3], &a, &fib);
+            set.advance(&mut fib, &s, 0.25e-3);
         }
         let s = set.states(&q, &[0.0; 3], &a, &fib);
         for (i, m) in set.muscles.iter().enumerate() {
@@ -544,6 +567,12 @@ mod tests {
             }
         }
         assert!(t.force(1.0) == 0.0 && t.force(1.049) > 0.9 && t.force(1.049) < 1.2);
+        // Past fmax the curve is its own tangent: continuous, linear, no overflow.
+        let l1 = t.l_fmax();
+        assert!((t.force(l1) - 1.0).abs() < 1e-12);
+        assert!((t.force(l1 + 1e-9) - 1.0).abs() < 1e-6);
+        assert!((t.slope(l1 - 1e-12) - t.slope(l1 + 1e-12)).abs() < 1e-6);
+        assert_eq!(t.force(3.0), 1.0 + 1.25 * t.kt * (3.0 - l1));
     }
 
     #[test]

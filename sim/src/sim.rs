@@ -594,8 +594,7 @@ impl Simulation {
         for leg in 0..2 {
             let (q, qd) = self.body.joints(leg);
             let (ms, s) = self.sensors(leg, &q, &qd);
-            self.muscles
-                .advance(&mut self.fibres[leg], &q, &self.acts[leg], self.dt);
+            self.muscles.advance(&mut self.fibres[leg], &ms, self.dt);
             // Semi-implicit: the solver integrates each joint's damping (passive, and the
             // linearised force-velocity damping of its muscles) implicitly; the explicit
             // torque is the remainder, so the total at the current state is exact.
