@@ -10,6 +10,12 @@ const TOKEN: &str = "test-token-0123456789";
 
 fn with_auth(method: &str, url: &str, auth: Option<&str>) -> ureq::Request {
     let r = ureq::request(method, url).timeout(Duration::from_secs(10));
+    // Requests that change state are JSON (else 415, after the token check).
+    let r = if method == "GET" {
+        r
+    } else {
+        r.set("Content-Type", "application/json")
+    };
     match auth {
         Some(a) => r.set("Authorization", a),
         None => r,
@@ -540,5 +546,168 @@ fn a_stream_client_that_never_reads_holds_nothing_up() {
     assert!(
         worst < Duration::from_millis(500),
         "a state request took {worst:?}"
+    );
+}
+
+/// One HTTP/1.1 request written as given (the head's lines, then Content-Length and the
+/// body): its status and body. Nothing is added, so a test controls Host, Origin and
+/// Content-Type exactly.
+fn raw_request(addr: &str, head: &str, body: &str) -> (u16, String) {
+    use std::io::{Read, Write};
+    let mut c = std::net::TcpStream::connect(addr).unwrap();
+    c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(
+        c,
+        "{head}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut text = String::new();
+    c.read_to_string(&mut text).unwrap();
+    let status = text
+        .split(' ')
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no status in {text:?}"));
+    let body = text
+        .split_once("\r\n\r\n")
+        .map_or("", |(_, b)| b)
+        .to_string();
+    (status, body)
+}
+
+fn addr_of(srv: &Server) -> String {
+    srv.base.strip_prefix("http://").unwrap().to_string()
+}
+
+/// Issue 30: a cross-site page cannot drive the server (a text/plain form post, a foreign
+/// Origin), and DNS rebinding cannot read it (a foreign Host header).
+#[test]
+fn cross_site_requests_and_foreign_hosts_are_refused() {
+    let srv = Server::start(&["--rerun-port", "0"]);
+    let addr = addr_of(&srv);
+    let post = |headers: &str| {
+        raw_request(
+            &addr,
+            &format!("POST /api/pause HTTP/1.1\r\nHost: {addr}\r\n{headers}"),
+            "{}",
+        )
+    };
+    // A form post from another site: text/plain (no preflight), foreign Origin.
+    let (code, body) = post("Content-Type: text/plain\r\nOrigin: http://evil.example\r\n");
+    assert_eq!(code, 403, "{body}");
+    let (code, body) = post("Content-Type: application/json\r\nOrigin: http://evil.example\r\n");
+    assert_eq!(code, 403, "{body}");
+    let (code, body) = post("Content-Type: application/json\r\nOrigin: null\r\n");
+    assert_eq!(code, 403, "{body}");
+    // Not JSON, even without an Origin; and no content type at all.
+    for headers in [
+        "Content-Type: text/plain\r\n",
+        "Content-Type: application/x-www-form-urlencoded\r\n",
+        "",
+    ] {
+        let (code, body) = post(headers);
+        assert_eq!(code, 415, "{headers:?}: {body}");
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(v["field"], "Content-Type", "{v}");
+    }
+    assert_eq!(
+        srv.get("/api/state")["paused"],
+        false,
+        "a refused pause applied"
+    );
+    // The same origin, JSON: applied.
+    let (code, body) = post(&format!(
+        "Content-Type: application/json; charset=utf-8\r\nOrigin: http://{addr}\r\n"
+    ));
+    assert_eq!(code, 200, "{body}");
+    assert_eq!(srv.get("/api/state")["paused"], true);
+    // DNS rebinding: a page of evil.example whose name now resolves to 127.0.0.1 reads
+    // with its own Host header.
+    let port = addr.rsplit(':').next().unwrap();
+    let get = |host: &str| {
+        raw_request(
+            &addr,
+            &format!("GET /api/state HTTP/1.1\r\nHost: {host}\r\n"),
+            "",
+        )
+        .0
+    };
+    for host in [
+        format!("evil.example:{port}"),
+        "evil.example".to_string(),
+        format!("localhost.evil.example:{port}"),
+        format!("127.0.0.1.evil.example:{port}"),
+    ] {
+        assert_eq!(get(&host), 403, "{host}");
+    }
+    for host in [
+        format!("localhost:{port}"),
+        format!("LOCALHOST:{port}"),
+        format!("127.0.0.1:{port}"),
+        format!("[::1]:{port}"),
+        "localhost".to_string(),
+    ] {
+        assert_eq!(get(&host), 200, "{host}");
+    }
+    // The refusal is documented.
+    let doc = srv.get("/api/openapi.json");
+    assert!(doc["paths"]["/api/state"]["get"]["responses"]["403"].is_object());
+    assert!(doc["paths"]["/api/pause"]["post"]["responses"]["415"].is_object());
+}
+
+/// Issue 30: the names a user allows (`--allow-host`, `--allow-origin`) are served.
+#[test]
+fn allowed_hosts_and_origins_are_served() {
+    let srv = Server::start(&[
+        "--rerun-port",
+        "0",
+        "--allow-host",
+        "felis.example",
+        "--allow-host",
+        "lab-pc",
+        "--allow-origin",
+        "http://dash.example:3000",
+    ]);
+    let addr = addr_of(&srv);
+    let req = |method: &str, path: &str, headers: &str| {
+        raw_request(
+            &addr,
+            &format!("{method} {path} HTTP/1.1\r\n{headers}"),
+            if method == "GET" { "" } else { "{}" },
+        )
+        .0
+    };
+    assert_eq!(
+        req("GET", "/api/state", "Host: felis.example:8080\r\n"),
+        200
+    );
+    assert_eq!(req("GET", "/api/state", "Host: Felis.Example\r\n"), 200);
+    assert_eq!(req("GET", "/api/state", "Host: lab-pc:80\r\n"), 200);
+    assert_eq!(req("GET", "/api/state", "Host: other.example\r\n"), 403);
+    let json = "Content-Type: application/json\r\n";
+    assert_eq!(
+        req(
+            "POST",
+            "/api/pause",
+            &format!("Host: felis.example\r\nOrigin: http://felis.example\r\n{json}")
+        ),
+        200
+    );
+    assert_eq!(
+        req(
+            "POST",
+            "/api/resume",
+            &format!("Host: {addr}\r\nOrigin: http://dash.example:3000\r\n{json}")
+        ),
+        200
+    );
+    assert_eq!(
+        req(
+            "POST",
+            "/api/pause",
+            &format!("Host: {addr}\r\nOrigin: http://dash.example:3001\r\n{json}")
+        ),
+        403
     );
 }

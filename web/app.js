@@ -32,10 +32,10 @@ async function ensureToken() {
 async function api(method, path, body) {
   const init = { method, headers: {} };
   if (token) init.headers["Authorization"] = `Bearer ${token}`;
-  if (body !== undefined) {
-    init.headers["Content-Type"] = "application/json";
-    init.body = JSON.stringify(body);
-  }
+  // The server takes a request that changes state only as JSON, bodyless or not (what a
+  // page of another site cannot send without the server's consent).
+  if (method !== "GET") init.headers["Content-Type"] = "application/json";
+  if (body !== undefined) init.body = JSON.stringify(body);
   let res;
   try {
     res = await fetch(path, init);

@@ -803,6 +803,26 @@ mod tests {
     }
 
     #[test]
+    fn overlay_adds_an_optional_field_and_names_a_misspelt_one() {
+        let text = r#"{"name":"x","description":"d","base":"spec","overrides":{
+            "body.muscle_model.fl_floor":{"x_min":{"value":0.5,"source":"gap"},
+                                          "width":{"value":0.25,"source":"gap"}}}}"#;
+        let s = ParamSet::from_json(text).unwrap();
+        assert_eq!(s.body.muscle_model.fl_floor.unwrap().x_min.value, 0.5);
+        // The older sets leave it out, so their JSON (and hash) are what they were.
+        assert!(!ParamSet::named("spec").unwrap().to_json().contains("fl_floor"));
+        let text = r#"{"name":"x","description":"d","base":"spec","overrides":{
+            "body.muscle_model.fl_flor":{"value":0.5,"source":"gap"}}}"#;
+        let e = ParamSet::from_json(text).unwrap_err();
+        assert_eq!(e.path, "body.muscle_model.fl_flor", "{e}");
+        let text = r#"{"name":"x","description":"d","base":"spec","overrides":{
+            "body.muscle_model.fl_floor":{"x_min":{"value":0.9,"source":"gap"},
+                                          "width":{"value":0.25,"source":"gap"}}}}"#;
+        let e = ParamSet::from_json(text).unwrap_err();
+        assert_eq!(e.path, "body.muscle_model.fl_floor.width.value", "{e}");
+    }
+
+    #[test]
     fn overlay_replaces_one_value() {
         let text = r#"{"name":"x","description":"d","base":"spec",
             "overrides":{"body.muscles.IP.fmax":{"value":99,"source":"tuned","ref":"test"}}}"#;

@@ -43,8 +43,13 @@ impl Server {
     pub fn call(&self, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
         let req =
             ureq::request(method, &format!("{}{path}", self.base)).timeout(Duration::from_secs(10));
+        // A request that changes state says it is JSON, bodyless or not (the server
+        // refuses any other, as it would a cross-site form post).
         let res = match body {
             Some(b) => req.set("Content-Type", "application/json").send_string(b),
+            None if method != "GET" && method != "HEAD" => {
+                req.set("Content-Type", "application/json").call()
+            }
             None => req.call(),
         };
         let resp = match res {
@@ -106,10 +111,21 @@ impl Server {
 }
 
 impl Drop for Server {
+    /// SIGTERM, then SIGKILL if the server has not ended within 10 s: a failed test must
+    /// not hang on a server that no longer ends by itself.
     fn drop(&mut self) {
         let _ = Command::new("kill")
             .arg(self.child.id().to_string())
             .status();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        eprintln!("felis serve did not end within 10 s of SIGTERM: killed");
+        let _ = self.child.kill();
         let _ = self.child.wait();
     }
 }

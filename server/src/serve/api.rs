@@ -2,6 +2,7 @@
 //! simulation thread, answer. Every error is `{"error": "...", "field": "..."}` with a 4xx
 //! status (5xx only if the simulation thread is gone).
 
+use crate::serve::guard::Access;
 use crate::serve::live::{Command, CommandError, Live, Rate, RATE_RANGE};
 use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::StatusCode;
@@ -24,8 +25,8 @@ pub const MAX_BODY_BYTES: usize = 256 * 1024;
 pub struct AppState {
     pub live: Live,
     pub recordings_dir: std::path::PathBuf,
-    /// With a token, every mutating request and the stream need `Authorization: Bearer`.
-    pub token: Option<Arc<str>>,
+    /// Who may use the API: the Host, Origin, token and Content-Type rules (`guard`).
+    pub access: Arc<Access>,
     /// The live Rerun stream's URL, if the server streams one.
     pub rerun_url: Option<String>,
     /// The stream goes into a viewer that held the port, instead of being served.
@@ -43,7 +44,7 @@ pub struct ApiError {
 }
 
 impl ApiError {
-    fn new(status: StatusCode, error: impl Into<String>, field: Option<&str>) -> Self {
+    pub fn new(status: StatusCode, error: impl Into<String>, field: Option<&str>) -> Self {
         Self {
             status,
             error: error.into(),
@@ -70,57 +71,6 @@ impl From<CommandError> for ApiError {
             CommandError::Storage(m) => Self::new(StatusCode::INSUFFICIENT_STORAGE, m, None),
         }
     }
-}
-
-/// The token check: mutating methods and the stream need the bearer token when the
-/// server has one (the stream may carry it as `?access_token=`, since a browser's
-/// EventSource cannot set headers). Compared in constant time.
-async fn require_token(
-    State(st): State<AppState>,
-    req: Request,
-    next: axum::middleware::Next,
-) -> Response {
-    let Some(token) = &st.token else {
-        return next.run(req).await;
-    };
-    let guarded = req.method() != axum::http::Method::GET || req.uri().path() == "/api/stream";
-    if !guarded {
-        return next.run(req).await;
-    }
-    let header = req
-        .headers()
-        .get(axum::http::header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "));
-    let query = req
-        .uri()
-        .query()
-        .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("access_token=")));
-    let given = header.or(if req.uri().path() == "/api/stream" {
-        query
-    } else {
-        None
-    });
-    if given.is_some_and(|g| token_matches(g, token)) {
-        return next.run(req).await;
-    }
-    let mut r = ApiError::new(
-        StatusCode::UNAUTHORIZED,
-        "this server needs `Authorization: Bearer <token>` for this request",
-        Some("Authorization"),
-    )
-    .into_response();
-    r.headers_mut().insert(
-        axum::http::header::WWW_AUTHENTICATE,
-        axum::http::HeaderValue::from_static("Bearer"),
-    );
-    r
-}
-
-/// Constant time in the token's content (its length may show).
-pub fn token_matches(given: &str, token: &str) -> bool {
-    use subtle::ConstantTimeEq;
-    given.len() == token.len() && bool::from(given.as_bytes().ct_eq(token.as_bytes()))
 }
 
 impl IntoResponse for ApiError {
@@ -269,13 +219,25 @@ async fn perturb(
     send(&st, Command::Input(Input::Push { body: r.body, push })).await
 }
 
-#[utoipa::path(post, path = "/api/pause", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
-async fn pause(State(st): State<AppState>) -> Result<Json<Applied>, ApiError> {
+/// No fields: `{}` or an empty body, sent as `application/json` as every request that
+/// changes state is.
+#[derive(Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+struct EmptyReq {}
+
+#[utoipa::path(post, path = "/api/pause", request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+async fn pause(
+    State(st): State<AppState>,
+    Body(EmptyReq {}): Body<EmptyReq>,
+) -> Result<Json<Applied>, ApiError> {
     send(&st, Command::Pause).await
 }
 
-#[utoipa::path(post, path = "/api/resume", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
-async fn resume(State(st): State<AppState>) -> Result<Json<Applied>, ApiError> {
+#[utoipa::path(post, path = "/api/resume", request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+async fn resume(
+    State(st): State<AppState>,
+    Body(EmptyReq {}): Body<EmptyReq>,
+) -> Result<Json<Applied>, ApiError> {
     send(&st, Command::Resume).await
 }
 
@@ -402,8 +364,11 @@ async fn start_recording(
     send(&st, Command::StartRecording { name: r.name, path }).await
 }
 
-#[utoipa::path(delete, path = "/api/recordings/current", responses((status = 200, body = Applied), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "no recording in progress", body = ErrorBody)))]
-async fn stop_recording(State(st): State<AppState>) -> Result<Json<Applied>, ApiError> {
+#[utoipa::path(delete, path = "/api/recordings/current", request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "no recording in progress", body = ErrorBody)))]
+async fn stop_recording(
+    State(st): State<AppState>,
+    Body(EmptyReq {}): Body<EmptyReq>,
+) -> Result<Json<Applied>, ApiError> {
     send(&st, Command::StopRecording).await
 }
 
@@ -581,7 +546,7 @@ async fn info(State(st): State<AppState>) -> Json<Info> {
         rerun_url: st.rerun_url.clone(),
         rerun_into_viewer: st.rerun_into_viewer,
         viewer_url: st.viewer_url.clone(),
-        token_required: st.token.is_some(),
+        token_required: st.access.token.is_some(),
     })
 }
 
@@ -646,7 +611,7 @@ pub fn router(st: AppState) -> Router {
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
         .layer(axum::middleware::from_fn_with_state(
             st.clone(),
-            require_token,
+            crate::serve::guard::guard,
         ))
         .with_state(st)
 }
@@ -669,6 +634,7 @@ async fn limits() -> Json<Limits> {
         ResetReq,
         RateReq,
         RecordingReq,
+        EmptyReq,
         Applied,
         ErrorBody
     ))
@@ -690,6 +656,21 @@ pub fn openapi() -> &'static Value {
             json!(RECORDING_NAME_PATTERN.replace('$', r"(\.rrd)?$"));
         // Reset takes an empty body (the current set).
         doc["paths"]["/api/reset"]["post"]["requestBody"]["required"] = json!(false);
+        // The access rules (`guard`), which answer before any route.
+        let error = |description: &str| {
+            json!({"description": description, "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}})
+        };
+        for ops in doc["paths"].as_object_mut().expect("paths").values_mut() {
+            for (method, op) in ops.as_object_mut().expect("operations") {
+                let responses = &mut op["responses"];
+                if method == "get" || method == "head" {
+                    responses["403"] = error("the Host header is not this server's (a loopback name, the bound address, or one given with --allow-host): DNS rebinding");
+                } else {
+                    responses["403"] = error("the Host header is not this server's (a loopback name, the bound address, or --allow-host), or the Origin header is another site's (not this server nor --allow-origin)");
+                    responses["415"] = error("not `Content-Type: application/json` (required of every request that changes state, bodyless too)");
+                }
+            }
+        }
         doc
     })
 }
@@ -755,6 +736,7 @@ pub fn request_schemas() -> Vec<(&'static str, Value)> {
                 &["rate"],
             ),
         ),
+        ("EmptyReq", strict(json!({}), &[])),
         (
             "RecordingReq",
             strict(

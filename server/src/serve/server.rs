@@ -1,7 +1,7 @@
 //! `felis serve`: the bind rule, the simulation loop and the HTTP API started together,
 //! and a graceful shutdown on SIGINT or SIGTERM that closes any recording.
 
-use super::{api, live};
+use super::{api, guard, live};
 use crate::catalog::{load_params, SetArgs};
 use crate::output::rerun_log;
 use anyhow::{bail, Context, Result};
@@ -43,6 +43,14 @@ pub struct ServeArgs {
     /// A recording does not start with less free space (MB) in the recordings folder.
     #[arg(long, default_value_t = live::DEFAULT_MIN_FREE_BYTES >> 20)]
     pub min_free_mb: u64,
+    /// A Host name the server answers to besides loopback names and the bound address
+    /// (repeatable; `*`: any). Other Host headers get 403 (against DNS rebinding).
+    #[arg(long = "allow-host", value_name = "NAME")]
+    pub allow_hosts: Vec<String>,
+    /// An Origin (`scheme://host[:port]`) allowed to send requests that change state
+    /// besides the server's own (repeatable; `*`: any). Others get 403.
+    #[arg(long = "allow-origin", value_name = "ORIGIN")]
+    pub allow_origins: Vec<String>,
 }
 
 /// The bind rule: loopback is open to this machine's users only; any other address
@@ -88,7 +96,7 @@ pub fn main(a: ServeArgs) -> Result<()> {
             ))
         }
     };
-    let server = start(
+    let server = start_with(
         Start {
             live: live::Options {
                 params,
@@ -105,6 +113,8 @@ pub fn main(a: ServeArgs) -> Result<()> {
             token: a.token,
             rerun: rerun_log::live(&a.rerun)?,
         },
+        &a.allow_hosts,
+        &a.allow_origins,
         shutdown_signal(),
     )?;
     // Scripts and tests read the actual address (the port may be 0 = ephemeral).
@@ -137,23 +147,26 @@ pub struct Server {
 }
 
 /// Start the loop and serve the API on `bind` until `shutdown` completes: `felis serve`
-/// and the benches start the same server.
+/// and the benches start the same server (loopback names only).
 pub fn start(
     s: Start,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<Server> {
+    start_with(s, &[], &[], shutdown)
+}
+
+/// [`start`], also answering to the Host names and Origins given (`--allow-host`,
+/// `--allow-origin`).
+pub fn start_with(
+    s: Start,
+    allow_hosts: &[String],
+    allow_origins: &[String],
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<Server> {
     let (live, sim_thread) = live::spawn(live::Options {
         rerun: s.rerun.as_ref().map(|l| l.rec.clone()),
         ..s.live
     })?;
-    let app = api::router(api::AppState {
-        live: live.clone(),
-        recordings_dir: s.recordings_dir,
-        token: s.token.as_deref().map(std::sync::Arc::from),
-        rerun_url: s.rerun.as_ref().map(|l| l.url.clone()),
-        rerun_into_viewer: s.rerun.as_ref().is_some_and(|l| l.into_viewer),
-        viewer_url: s.rerun.as_ref().and_then(|l| l.viewer_url.clone()),
-    });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -162,6 +175,19 @@ pub fn start(
         .block_on(tokio::net::TcpListener::bind(&s.bind))
         .with_context(|| format!("binding {}", s.bind))?;
     let addr = listener.local_addr()?;
+    let app = api::router(api::AppState {
+        live: live.clone(),
+        recordings_dir: s.recordings_dir,
+        access: std::sync::Arc::new(guard::Access::new(
+            s.token.as_deref().map(std::sync::Arc::from),
+            allow_hosts,
+            allow_origins,
+            addr,
+        )),
+        rerun_url: s.rerun.as_ref().map(|l| l.url.clone()),
+        rerun_into_viewer: s.rerun.as_ref().is_some_and(|l| l.into_viewer),
+        viewer_url: s.rerun.as_ref().and_then(|l| l.viewer_url.clone()),
+    });
     // At shutdown, stop the loop first: that ends the event streams (their snapshot
     // channel closes), which graceful shutdown would otherwise wait for forever.
     let stop = live.stop.clone();

@@ -225,11 +225,12 @@ fn cat_leg_checks(
 ) -> [Check; 4] {
     let pep = |r: &Report| r.mechanics.npg_sensors.get("E/PF").cloned();
     let pep_ok = study.iter().all(|r| {
-        pep(r).is_some_and(|s| {
-            s.silent_share.is_some_and(|x| x >= PEP_SILENT_SHARE)
-                && s.active_at_switch_share
-                    .is_some_and(|x| x >= PEP_ACTIVE_AT_SWITCH)
-        })
+        ended(r).is_none()
+            && pep(r).is_some_and(|s| {
+                s.silent_share.is_some_and(|x| x >= PEP_SILENT_SHARE)
+                    && s.active_at_switch_share
+                        .is_some_and(|x| x >= PEP_ACTIVE_AT_SWITCH)
+            })
     });
     let op = &bounds.operating_length;
     // The muscle that spends most time outside its range, per Psi.
@@ -240,17 +241,19 @@ fn cat_leg_checks(
             .map(|(n, m)| (*n, m.outside_range_share))
             .fold(("-", 0.0), |a, b| if b.1 > a.1 { b } else { a })
     };
+    // A run that fell or stalled has no walk to judge: it fails.
     let fibres_ok = study
         .iter()
-        .all(|r| worst_outside(r).1 <= 1.0 - FIBRE_IN_RANGE_SHARE);
+        .all(|r| ended(r).is_none() && worst_outside(r).1 <= 1.0 - FIBRE_IN_RANGE_SHARE);
     let rom_study: Vec<&&Report> = study.iter().filter(|r| r.psi >= 0.15 - 1e-9).collect();
     let joints = ["hip", "knee", "ankle"];
     let rom_ok = rom_study.iter().all(|r| {
-        joints.iter().zip(ROM_DEG).all(|(j, (lo, hi))| {
-            r.mechanics.joints[j]
-                .range_deg
-                .is_some_and(|x| (lo..=hi).contains(&x))
-        })
+        ended(r).is_none()
+            && joints.iter().zip(ROM_DEG).all(|(j, (lo, hi))| {
+                r.mechanics.joints[j]
+                    .range_deg
+                    .is_some_and(|x| (lo..=hi).contains(&x))
+            })
     });
     let edge = bounds.at_uncited_edge(params, EDGE_SHARE);
     [
@@ -282,9 +285,12 @@ fn cat_leg_checks(
             ),
             study
                 .iter()
-                .map(|r| {
-                    let (n, x) = worst_outside(r);
-                    format!("{}: {n} {:.0} % outside", r.psi, 100.0 * x)
+                .map(|r| match ended(r) {
+                    Some(e) => format!("{}: {e}", r.psi),
+                    None => {
+                        let (n, x) = worst_outside(r);
+                        format!("{}: {n} {:.0} % outside", r.psi, 100.0 * x)
+                    }
                 })
                 .collect::<Vec<_>>()
                 .join("; "),
@@ -296,9 +302,10 @@ fn cat_leg_checks(
                 .iter()
                 .map(|r| {
                     format!(
-                        "{}: {}",
+                        "{}: {}{}",
                         r.psi,
-                        listed(joints.iter().map(|j| r.mechanics.joints[j].range_deg), 1.0, 0)
+                        listed(joints.iter().map(|j| r.mechanics.joints[j].range_deg), 1.0, 0),
+                        ended(r).map_or(String::new(), |e| format!(" ({e})"))
                     )
                 })
                 .collect::<Vec<_>>()
@@ -784,6 +791,62 @@ mod tests {
             edit(&mut bad.mechanics);
             assert!(!sensor_check(&set, &[&bad]).pass, "{:?}", bad.mechanics);
         }
+    }
+
+    /// Issue 29's checks judge what they measure: the PEP check passes a sensor silent for
+    /// 30 % of stance and active at 90 % of the switches and fails one short either way;
+    /// the fibre and range checks follow their shares and ranges; a fallen run fails all.
+    #[test]
+    fn the_cat_leg_checks_follow_their_measures() {
+        let set = ParamSet::named(felis_sim::params::DEFAULT_SET).unwrap();
+        let bounds = felis_sim::bounds::Bounds::embedded().unwrap();
+        let (_, walk) =
+            experiment::run(set.clone(), None, &Protocol::constant(0.25, 8.0), |_, _| {}).unwrap();
+        let pass = |r: &Report| cat_leg_checks(&set, &bounds, &[r]).map(|c| c.pass);
+        let mut good = walk.clone();
+        {
+            let m = &mut good.mechanics;
+            let pep = m.npg_sensors.get_mut("E/PF").unwrap();
+            pep.silent_share = Some(0.30);
+            pep.active_at_switch_share = Some(0.90);
+            for x in m.muscles.values_mut() {
+                x.outside_range_share = 0.04;
+            }
+            for (j, range) in [("hip", 45.0), ("knee", 50.0), ("ankle", 50.0)] {
+                m.joints.get_mut(j).unwrap().range_deg = Some(range);
+            }
+        }
+        assert_eq!(pass(&good)[..3], [true; 3]);
+        type Edit = fn(&mut felis_sim::mechanics::MechanicsReport);
+        let edits: [(usize, Edit); 5] = [
+            (0, |m| {
+                m.npg_sensors.get_mut("E/PF").unwrap().silent_share = Some(0.2)
+            }),
+            (0, |m| {
+                m.npg_sensors
+                    .get_mut("E/PF")
+                    .unwrap()
+                    .active_at_switch_share = Some(0.7)
+            }),
+            (1, |m| {
+                m.muscles.get_mut("AB").unwrap().outside_range_share = 0.06
+            }),
+            (2, |m| {
+                m.joints.get_mut("hip").unwrap().range_deg = Some(62.0)
+            }),
+            (2, |m| {
+                m.joints.get_mut("ankle").unwrap().range_deg = Some(20.0)
+            }),
+        ];
+        for (k, edit) in edits {
+            let mut bad = good.clone();
+            edit(&mut bad.mechanics);
+            assert!(!pass(&bad)[k], "check {k} passed {:?}", bad.mechanics);
+        }
+        let mut fell = good.clone();
+        fell.fall_reason = Some(felis_sim::FallReason::HipTooLow);
+        fell.fall_time_s = Some(1.0);
+        assert_eq!(pass(&fell)[..3], [false; 3]);
     }
 
     /// The default set's acceptance, in CI: every check holds but the four it is known
