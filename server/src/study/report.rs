@@ -34,6 +34,8 @@ pub struct Trace {
     pub act: Vec<[[f64; 7]; 2]>,
     /// Per leg, hip, knee, ankle and toe: x relative to the hip, y above the ground (m).
     pub legs: Vec<[[[f64; 2]; 4]; 2]>,
+    /// Per leg, hip, knee and ankle angle (deg, extension positive).
+    pub q: Vec<[[f64; 3]; 2]>,
     /// NPG phase changes: (t, leg, new phase).
     pub phases: Vec<(f64, Leg, Phase)>,
     /// Times of perturbations.
@@ -78,6 +80,7 @@ impl Trace {
             tr.act.push([0, 1].map(|l| o.legs[l].muscles.map(|m| m.a)));
             tr.legs
                 .push([0, 1].map(|l| o.legs[l].points.map(|p| [p[0] - o.hip[0], p[1]])));
+            tr.q.push([0, 1].map(|l| o.legs[l].joints.map(f64::to_degrees)));
         };
         (Self::default(), record)
     }
@@ -1356,6 +1359,7 @@ pub fn write(
             ),
         ),
         ("oscillator", oscillator_chart(&r.oscillator.1)),
+        ("kinematics", super::kinematics::chart(sweep)),
     ];
     let at = |psi: f64| {
         sweep
@@ -1403,6 +1407,7 @@ fn markdown(
     let _ = writeln!(m, "\n![Fig. 11](fig11_psi_speed.png)\n![Fig. 12](fig12_stance_swing.png)\n![Fig. 13](fig13_period_duty.png)\n![Fig. 14](fig14_aep_pep.png)\n");
     md_fig9(&mut m, r);
     let _ = writeln!(m, "## Figs. 4 and 10: one cycle\n\nFig. 4 shows the left leg's 14 NPG neurons over one NPG cycle at Psi 0.25 (the first E onset after 10 s); Fig. 10 one step (touch-down to touch-down, the first after 10 s) at the sweep runs closest to the study's 0.2 and 0.6 m/s.\n\n![Fig. 4](fig04_npg.png)\n![Fig. 10](fig10_stick.png)\n");
+    super::kinematics::markdown(&mut m, &r.sweep.1);
     md_perturbation(&mut m, r, pushes);
     md_oscillator(&mut m, r, osc);
     m
