@@ -810,7 +810,10 @@ mod tests {
         let s = ParamSet::from_json(text).unwrap();
         assert_eq!(s.body.muscle_model.fl_floor.unwrap().x_min.value, 0.5);
         // The older sets leave it out, so their JSON (and hash) are what they were.
-        assert!(!ParamSet::named("spec").unwrap().to_json().contains("fl_floor"));
+        assert!(!ParamSet::named("spec")
+            .unwrap()
+            .to_json()
+            .contains("fl_floor"));
         let text = r#"{"name":"x","description":"d","base":"spec","overrides":{
             "body.muscle_model.fl_flor":{"value":0.5,"source":"gap"}}}"#;
         let e = ParamSet::from_json(text).unwrap_err();
