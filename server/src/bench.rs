@@ -439,30 +439,57 @@ fn rerun_viewer(url: &str) -> Result<Option<std::process::Child>> {
 pub struct Setting {
     pub dt_ms: f64,
     pub substeps: usize,
+    /// Controller steps per physics step (split-rate integration; 1: none).
+    pub controller_substeps: usize,
 }
 
 impl std::str::FromStr for Setting {
     type Err = anyhow::Error;
-    /// `DT_MS:SUBSTEPS`, e.g. `0.125:8`.
+    /// `DT_MS:SUBSTEPS[:CONTROLLER_SUBSTEPS]`, e.g. `0.125:8` or `0.5:1:4`.
     fn from_str(s: &str) -> Result<Self> {
-        let (dt, n) = s
-            .split_once(':')
-            .ok_or_else(|| anyhow::anyhow!("expected DT_MS:SUBSTEPS, got `{s}`"))?;
-        let (dt_ms, substeps): (f64, usize) = (dt.trim().parse()?, n.trim().parse()?);
-        if !(dt_ms > 0.0 && dt_ms <= 5.0 && (1..=64).contains(&substeps)) {
-            bail!("dt must be in (0, 5] ms and substeps in 1..=64, got `{s}`");
+        let parts: Vec<&str> = s.split(':').map(str::trim).collect();
+        let (dt, n, c) = match parts[..] {
+            [dt, n] => (dt, n, "1"),
+            [dt, n, c] => (dt, n, c),
+            _ => bail!("expected DT_MS:SUBSTEPS[:CONTROLLER_SUBSTEPS], got `{s}`"),
+        };
+        let (dt_ms, substeps, controller_substeps): (f64, usize, usize) =
+            (dt.parse()?, n.parse()?, c.parse()?);
+        if !(dt_ms > 0.0
+            && dt_ms <= 5.0
+            && (1..=64).contains(&substeps)
+            && (1..=16).contains(&controller_substeps))
+        {
+            bail!("dt must be in (0, 5] ms, substeps in 1..=64 and controller substeps in 1..=16, got `{s}`");
         }
-        Ok(Self { dt_ms, substeps })
+        Ok(Self {
+            dt_ms,
+            substeps,
+            controller_substeps,
+        })
     }
 }
 
-/// The settings studied (issue 11): dt 0.25 / 0.5 / 1 ms by 1 / 2 / 4 solver substeps.
+/// The settings studied (issue 11): dt 0.25 / 0.5 / 1 ms by 1 / 2 / 4 solver substeps;
+/// and split-rate (issue 31): dt 0.5 ms with the controllers at 0.25 and 0.125 ms, dt 1 ms
+/// with them at 0.25 ms, one solver substep.
 pub fn settings() -> Vec<Setting> {
     let mut v = Vec::new();
     for dt_ms in [0.25, 0.5, 1.0] {
         for substeps in [1, 2, 4] {
-            v.push(Setting { dt_ms, substeps });
+            v.push(Setting {
+                dt_ms,
+                substeps,
+                controller_substeps: 1,
+            });
         }
+    }
+    for (dt_ms, controller_substeps) in [(0.5, 2), (0.5, 4), (1.0, 4)] {
+        v.push(Setting {
+            dt_ms,
+            substeps: 1,
+            controller_substeps,
+        });
     }
     v
 }
@@ -478,6 +505,9 @@ fn run_at(
 ) -> Result<(Report, f64)> {
     let mut p = params.clone();
     p.sim.solver_iterations.value = s.substeps as f64;
+    p.sim.controller_substeps = (s.controller_substeps > 1).then(|| {
+        felis_sim::params::P::new(s.controller_substeps as f64, felis_sim::params::Source::Gap)
+    });
     let protocol = Protocol {
         first_step_at_s: Some(experiment::DEFAULT_FIRST_STEP_AT + delay_s),
         ..Protocol::constant(psi, secs)
@@ -512,7 +542,7 @@ pub fn convergence(
         jobs.extend(settings().into_iter().map(|s| (s, psi, 0.0)));
     }
     // The costliest runs first, so the parallel tail is short.
-    let cost = |s: &Setting| s.substeps as f64 / s.dt_ms;
+    let cost = |s: &Setting| (s.substeps as f64 + 0.2 * s.controller_substeps as f64) / s.dt_ms;
     jobs.sort_by(|a, b| cost(&b.0).total_cmp(&cost(&a.0)));
     eprintln!(
         "convergence: {} runs of {secs} s on {} threads...",
@@ -527,7 +557,11 @@ pub fn convergence(
         let (_, _, _, r, w) = runs
             .iter()
             .find(|r| {
-                r.0.dt_ms == s.dt_ms && r.0.substeps == s.substeps && r.1 == psi && r.2 == delay
+                r.0.dt_ms == s.dt_ms
+                    && r.0.substeps == s.substeps
+                    && r.0.controller_substeps == s.controller_substeps
+                    && r.1 == psi
+                    && r.2 == delay
             })
             .expect("every job ran");
         (r, *w)
@@ -601,19 +635,20 @@ pub fn convergence_table(v: &serde_json::Value) -> String {
         .as_array()
         .map(|a| a.iter().filter_map(|r| r["psi"].as_f64()).collect())
         .unwrap_or_default();
-    let mut out = String::from("| dt (ms) | substeps | real-time factor |");
+    let mut out = String::from("| dt (ms) | substeps | controller substeps | real-time factor |");
     for psi in &psis {
         out += &format!(" worst deviation at Psi {psi} |");
     }
-    out += "\n|---|---|---|";
+    out += "\n|---|---|---|---|";
     out += &"---|".repeat(psis.len());
     out += "\n";
     for row in v["settings"].as_array().into_iter().flatten() {
         let s = &row["setting"];
         out += &format!(
-            "| {} | {} | {:.1} |",
+            "| {} | {} | {} | {:.1} |",
             s["dt_ms"],
             s["substeps"],
+            s["controller_substeps"].as_u64().unwrap_or(1),
             row["realtime_factor"].as_f64().unwrap_or(0.0)
         );
         for r in row["runs"].as_array().into_iter().flatten() {
@@ -627,7 +662,10 @@ pub fn convergence_table(v: &serde_json::Value) -> String {
         let delay = v["references"][0]["spread"][k]["first_step_later_s"]
             .as_f64()
             .unwrap_or(0.0);
-        out += &format!("| reference, first step {:.0} ms later | | |", 1e3 * delay);
+        out += &format!(
+            "| reference, first step {:.0} ms later | | | |",
+            1e3 * delay
+        );
         for r in v["references"].as_array().into_iter().flatten() {
             out += &deviation_cell(&r["spread"][k]);
         }
@@ -658,6 +696,7 @@ pub fn headless(
             Setting {
                 dt_ms: params.sim.dt_ms.value,
                 substeps: params.sim.solver_iterations.value as usize,
+                controller_substeps: params.sim.controller_substeps(),
             },
             psi,
             secs,
@@ -703,6 +742,7 @@ mod tests {
         let reference = Setting {
             dt_ms: 0.25,
             substeps: 2,
+            controller_substeps: 1,
         };
         let v = convergence(&params, reference, &[0.25], 6.5, 0.01, 1).unwrap();
         let rows = v["settings"].as_array().unwrap();

@@ -373,6 +373,19 @@ pub struct SimParams {
     pub dt_ms: P,
     pub solver_iterations: P,
     pub fall: FallP,
+    /// Split-rate integration (issue 31): the controllers step this many times per physics
+    /// step, at dt / n, on the sensors of the physics step (held). None: once, at dt.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_substeps: Option<P>,
+}
+
+impl SimParams {
+    /// Controller steps per physics step (1 without split-rate integration).
+    pub fn controller_substeps(&self) -> usize {
+        self.controller_substeps
+            .as_ref()
+            .map_or(1, |p| p.value as usize)
+    }
 }
 
 /// An error in a JSON input (a parameter set or an experiment file), naming the field path
@@ -497,6 +510,14 @@ impl ParamSet {
             positive(&s.mass, &format!("body.segments.{name}.mass.value"))?;
         }
         positive(&self.sim.fall.stall_s, "sim.fall.stall_s.value")?;
+        if let Some(n) = &self.sim.controller_substeps {
+            if !(n.value.fract() == 0.0 && (1.0..=16.0).contains(&n.value)) {
+                return Err(err(
+                    "sim.controller_substeps.value",
+                    format!("a whole number in 1..=16, got {}", n.value),
+                ));
+            }
+        }
         if let Some(f) = &self.body.muscle_model.fl_floor {
             let path = "body.muscle_model.fl_floor";
             if !(0.0..1.0).contains(&f.x_min.value) {

@@ -317,6 +317,8 @@ pub struct Simulation {
     /// Last touch-down per leg, from the first evoked step on (None before).
     last_touch_down: Option<[f64; 2]>,
     mn_clip: Option<f64>,
+    /// Controller steps per physics step.
+    controller_substeps: usize,
     toe_radius: f64,
     mechanics: Mechanics,
     neuron_names: Vec<String>,
@@ -353,7 +355,8 @@ impl Simulation {
             message,
         })?;
         params.validate()?;
-        let mut lc = LegController::new(&params.controller, dt)?;
+        let substeps = params.sim.controller_substeps();
+        let mut lc = LegController::new(&params.controller, dt / substeps as f64)?;
         lc.start_in(Phase::E);
         let body = Body::new(
             &params.body,
@@ -391,6 +394,7 @@ impl Simulation {
             stall_s: params.sim.fall.stall_s.value,
             last_touch_down: None,
             mn_clip: params.controller.mn_clip.as_ref().map(|c| c.value),
+            controller_substeps: substeps,
             toe_radius: params.body.toe_radius.value,
             mechanics: Mechanics::start(0.0),
             neuron_names,
@@ -636,7 +640,10 @@ impl Simulation {
             } else {
                 0.0
             };
-            self.lcs[leg].step(&sensors[leg], self.psi, stim);
+            // Split-rate: the network's substeps see this physics step's sensors.
+            for _ in 0..self.controller_substeps {
+                self.lcs[leg].step(&sensors[leg], self.psi, stim);
+            }
             self.acts[leg] = self.lcs[leg].activations();
         }
         self.detect_events();
