@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 /// The shipped search spaces (`server/tune/`), embedded so `--space NAME` works from any
 /// folder.
-pub const SPACES: [(&str, &str); 12] = [
+pub const SPACES: [(&str, &str); 13] = [
     ("space", include_str!("../../tune/space.json")),
     ("space-walk", include_str!("../../tune/space-walk.json")),
     ("space-physio", include_str!("../../tune/space-physio.json")),
@@ -61,6 +61,11 @@ pub const SPACES: [(&str, &str); 12] = [
     (
         "space-physio10",
         include_str!("../../tune/space-physio10.json"),
+    ),
+    // The first search on the cat's leg (issue 29; docs/cat-leg.md).
+    (
+        "space-catleg1",
+        include_str!("../../tune/space-catleg1.json"),
     ),
 ];
 
