@@ -580,6 +580,115 @@ fn addr_of(srv: &Server) -> String {
     srv.base.strip_prefix("http://").unwrap().to_string()
 }
 
+/// A parameter overlay on `tuned` setting one value.
+fn overlay(path: &str, value: f64) -> serde_json::Value {
+    json!({"params": {"name": "probe", "description": "one value changed", "base": "tuned",
+        "overrides": {path: {"value": value, "source": "gap"}}}})
+}
+
+/// Issue 30: a reset to a set the loop cannot run live (1e8 solver iterations, a
+/// nanosecond step, fall limits outside the physical range) is refused with the field
+/// named, and the server goes on answering and stepping.
+#[test]
+fn a_reset_the_loop_cannot_run_live_is_refused_and_the_server_goes_on() {
+    let srv = Server::start(&["--rerun-port", "0"]);
+    for (path, value) in [
+        ("sim.solver_iterations", 1e8),
+        ("sim.dt_ms", 1e-6),
+        ("sim.fall.hip_height_min", -1e9),
+        ("sim.fall.pitch_max_deg", 1e9),
+        ("sim.fall.stall_s", 1e9),
+    ] {
+        let body = overlay(path, value).to_string();
+        let (code, v) = srv.call("POST", "/api/reset", Some(&body));
+        let field = format!("params.{path}.value");
+        assert_eq!(
+            (code, v["field"].as_str()),
+            (422, Some(field.as_str())),
+            "{path} = {value}: {v}"
+        );
+        // The loop still takes commands.
+        let (code, v) = srv.call("PUT", "/api/psi", Some(r#"{"psi": 0.3}"#));
+        assert_eq!(code, 200, "PUT /api/psi after {path} = {value}: {v}");
+    }
+    // And still steps; the bounds are those `GET /api/limits` states.
+    let t = srv.get("/api/state")["t"].as_f64().unwrap();
+    srv.wait_sim(t + 0.5);
+    let bounds = &srv.get("/api/limits")["params"];
+    assert_eq!(
+        bounds["sim.solver_iterations"],
+        json!([1.0, 16.0]),
+        "{bounds}"
+    );
+    // A set within the bounds is accepted and runs.
+    srv.ok("POST", "/api/reset", overlay("sim.solver_iterations", 2.0));
+    srv.wait_sim(0.5);
+}
+
+/// Issue 30: values that could never act (a ramp of 1e308 s, a force for 5e-324 s) are
+/// refused, and pushes in flight are capped (429, the field named).
+#[test]
+fn ramps_durations_and_pushes_in_flight_are_bounded() {
+    let srv = Server::start(&["--rerun-port", "0", "--no-auto-start"]);
+    let limits = srv.get("/api/limits");
+    for (path, body, field) in [
+        ("/api/psi", r#"{"psi": 0.3, "ramp_s": 1e308}"#, "ramp_s"),
+        (
+            "/api/perturb",
+            r#"{"body": "pelvis", "force": [1, 0], "duration_s": 5e-324}"#,
+            "duration_s",
+        ),
+    ] {
+        let (code, v) = srv.call(
+            if field == "ramp_s" { "PUT" } else { "POST" },
+            path,
+            Some(body),
+        );
+        assert_eq!(
+            (code, v["field"].as_str()),
+            (422, Some(field)),
+            "{body}: {v}"
+        );
+    }
+    // Paused, impulses queue for the next step: a few are taken, then refused.
+    srv.ok("POST", "/api/pause", json!({}));
+    let max = limits["impulses_queued_max"].as_u64().unwrap();
+    assert!((1..=10).contains(&max), "{limits}");
+    for i in 0..=max {
+        let (code, v) = srv.call(
+            "POST",
+            "/api/perturb",
+            Some(r#"{"body": "pelvis", "impulse": [2, 0]}"#),
+        );
+        if i < max {
+            assert_eq!(code, 200, "impulse {i}: {v}");
+        } else {
+            assert_eq!((code, v["field"].as_str()), (429, Some("impulse")), "{v}");
+        }
+    }
+    let max = limits["forces_active_max"].as_u64().unwrap();
+    assert!((1..=10).contains(&max), "{limits}");
+    for i in 0..=max {
+        let (code, v) = srv.call(
+            "POST",
+            "/api/perturb",
+            Some(r#"{"body": "spine", "force": [50, 0], "duration_s": 10}"#),
+        );
+        if i < max {
+            assert_eq!(code, 200, "force {i}: {v}");
+        } else {
+            assert_eq!((code, v["field"].as_str()), (429, Some("force")), "{v}");
+        }
+    }
+    // A reset clears them.
+    srv.ok("POST", "/api/reset", json!({}));
+    srv.ok(
+        "POST",
+        "/api/perturb",
+        json!({"body": "pelvis", "impulse": [2, 0]}),
+    );
+}
+
 /// Issue 30: a cross-site page cannot drive the server (a text/plain form post, a foreign
 /// Origin), and DNS rebinding cannot read it (a foreign Host header).
 #[test]
@@ -710,4 +819,18 @@ fn allowed_hosts_and_origins_are_served() {
         ),
         403
     );
+}
+
+/// Issue 30: `/readyz` is "serving and stepping"; `/healthz` stays ok while paused.
+#[test]
+fn readyz_says_whether_the_loop_steps() {
+    let srv = Server::start(&["--rerun-port", "0"]);
+    srv.wait_sim(0.2);
+    let (code, v) = srv.call("GET", "/readyz", None);
+    assert_eq!((code, &v["ok"]), (200, &json!(true)), "{v}");
+    srv.ok("POST", "/api/pause", json!({}));
+    let (code, v) = srv.call("GET", "/readyz", None);
+    assert_eq!((code, &v["ok"]), (503, &json!(false)), "{v}");
+    let (code, v) = srv.call("GET", "/healthz", None);
+    assert_eq!((code, &v["ok"]), (200, &json!(true)), "{v}");
 }

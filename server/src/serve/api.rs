@@ -2,8 +2,9 @@
 //! simulation thread, answer. Every error is `{"error": "...", "field": "..."}` with a 4xx
 //! status (5xx only if the simulation thread is gone).
 
+use crate::serve::bounds;
 use crate::serve::guard::Access;
-use crate::serve::live::{Command, CommandError, Live, Rate, RATE_RANGE};
+use crate::serve::live::{Command, CommandError, Live, LoopHealth, Prepared, Rate, RATE_RANGE};
 use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::StatusCode;
 use axum::response::sse::{Event as SseEvent, KeepAlive, Sse};
@@ -66,6 +67,9 @@ impl From<CommandError> for ApiError {
     fn from(e: CommandError) -> Self {
         match e {
             CommandError::Input(e) => e.into(),
+            CommandError::TooMany(e) => {
+                Self::new(StatusCode::TOO_MANY_REQUESTS, e.message, Some(e.field))
+            }
             CommandError::Conflict(m) => Self::new(StatusCode::CONFLICT, m, None),
             // 507: the request is fine, the recordings folder cannot store it.
             CommandError::Storage(m) => Self::new(StatusCode::INSUFFICIENT_STORAGE, m, None),
@@ -163,7 +167,7 @@ fn finite(field: &str, v: f64) -> Result<f64, ApiError> {
 struct PsiReq {
     /// Descending drive, in [0, 1].
     psi: f64,
-    /// Ramp linearly to `psi` over this time (s, >= 0; 0 = at once).
+    /// Ramp linearly to `psi` over this time (s, in [0, 3600]; 0 = at once).
     #[serde(default)]
     ramp_s: f64,
 }
@@ -173,9 +177,16 @@ async fn put_psi(
     State(st): State<AppState>,
     Body(r): Body<PsiReq>,
 ) -> Result<Json<Applied>, ApiError> {
+    let ramp_s = finite("ramp_s", r.ramp_s)?;
+    if ramp_s > bounds::RAMP_S_MAX {
+        return Err(ApiError::invalid(
+            "ramp_s",
+            format!("must be in [0, {}] s", bounds::RAMP_S_MAX),
+        ));
+    }
     let input = Input::Psi {
         psi: finite("psi", r.psi)?,
-        ramp_s: finite("ramp_s", r.ramp_s)?,
+        ramp_s,
     };
     send(&st, Command::Input(input)).await
 }
@@ -206,16 +217,29 @@ struct PerturbReq {
     impulse: Option<[f64; 2]>,
     /// Force (N), at most 50 N.
     force: Option<[f64; 2]>,
-    /// Duration of the force (s), in (0, 10].
+    /// Duration of the force (s), in [0.001, 10].
     duration_s: Option<f64>,
 }
 
-#[utoipa::path(post, path = "/api/perturb", request_body = PerturbReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/perturb", request_body = PerturbReq, responses((status = 200, body = Applied), (status = 429, description = "too many pushes in flight (impulses waiting for the next step, or forces acting; `GET /api/limits`); `field` names `impulse` or `force`", body = ErrorBody), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn perturb(
     State(st): State<AppState>,
     Body(r): Body<PerturbReq>,
 ) -> Result<Json<Applied>, ApiError> {
     let push = Push::from_fields(r.impulse, r.force, r.duration_s)?;
+    if let Push::Force { duration_s, .. } = push {
+        // Shorter would still act for a whole step (NaN is the simulation's to refuse).
+        if duration_s < bounds::FORCE_DURATION_S_MIN {
+            return Err(ApiError::invalid(
+                "duration_s",
+                format!(
+                    "must be in [{}, {}] s",
+                    bounds::FORCE_DURATION_S_MIN,
+                    limits::MAX_FORCE_DURATION
+                ),
+            ));
+        }
+    }
     send(&st, Command::Input(Input::Push { body: r.body, push })).await
 }
 
@@ -251,24 +275,24 @@ struct ResetReq {
     params: Option<Value>,
 }
 
-#[utoipa::path(post, path = "/api/reset", request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/reset", request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value, or a set the live loop cannot run (outside `GET /api/limits`' `params` bounds, or slower than real time in a 100 ms probe); `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 async fn reset(
     State(st): State<AppState>,
     Body(r): Body<ResetReq>,
 ) -> Result<Json<Applied>, ApiError> {
     let params = match r.params {
-        None => None,
+        None => ParamSet::clone(&st.live.snapshot.borrow().session.params),
         Some(Value::String(name)) => {
-            Some(ParamSet::named(&name).map_err(|e| ApiError::invalid("params", e.to_string()))?)
+            ParamSet::named(&name).map_err(|e| ApiError::invalid("params", e.to_string()))?
         }
-        Some(v @ Value::Object(_)) => Some(ParamSet::from_json(&v.to_string()).map_err(|e| {
+        Some(v @ Value::Object(_)) => ParamSet::from_json(&v.to_string()).map_err(|e| {
             let field = if e.path.is_empty() {
                 "params".to_string()
             } else {
                 format!("params.{}", e.path)
             };
             ApiError::invalid(&field, e.message)
-        })?),
+        })?,
         Some(_) => {
             return Err(ApiError::invalid(
                 "params",
@@ -276,7 +300,34 @@ async fn reset(
             ))
         }
     };
-    send(&st, Command::Reset(params.map(Box::new))).await
+    bounds::check_params(&params)
+        .map_err(|(path, message)| ApiError::invalid(&format!("params.{path}"), message))?;
+    // Built and probed on a blocking thread, one reset at a time (each probe takes up to
+    // 100 ms of a core), so that neither the loop nor the HTTP workers wait on it.
+    static ONE_AT_A_TIME: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(1);
+    let _permit = ONE_AT_A_TIME
+        .acquire()
+        .await
+        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "shutting down", None))?;
+    let prepared = tokio::task::spawn_blocking(move || {
+        let prepared = Prepared::new(params)
+            .map_err(|e| ApiError::invalid("params", e.to_string()))?;
+        let factor = bounds::probe(prepared.sim());
+        if factor < bounds::PROBE_MIN_FACTOR {
+            return Err(ApiError::invalid(
+                "params",
+                format!(
+                    "this set steps at {factor:.2} x real time on this machine (a {} ms probe); the live loop needs at least {}",
+                    bounds::PROBE_BUDGET.as_millis(),
+                    bounds::PROBE_MIN_FACTOR
+                ),
+            ));
+        }
+        Ok(prepared)
+    })
+    .await
+    .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string(), None))??;
+    send(&st, Command::Reset(Box::new(prepared))).await
 }
 
 #[derive(Deserialize, ToSchema)]
@@ -553,11 +604,52 @@ async fn info(State(st): State<AppState>) -> Json<Info> {
 #[derive(serde::Serialize, ToSchema)]
 struct Health {
     ok: bool,
+    /// `stepping`, `idle` (paused or fallen), `stuck` (no progress for longer than 2 s
+    /// while it should step) or `stopped` (the loop has ended).
+    #[schema(value_type = String)]
+    simulation: &'static str,
+    /// Wall time since the loop last made progress (s).
+    since_progress_s: f64,
 }
 
-#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Health)))]
-async fn healthz() -> Json<Health> {
-    Json(Health { ok: true })
+/// The loop as the probes see it.
+fn health(st: &AppState) -> (LoopHealth, Health) {
+    let h = st.live.heartbeat.health();
+    let stopped = st.live.snapshot.has_changed().is_err();
+    let simulation = match h {
+        _ if stopped => "stopped",
+        LoopHealth::Stepping => "stepping",
+        LoopHealth::Idle => "idle",
+        LoopHealth::Stuck => "stuck",
+    };
+    let ok = !stopped && h != LoopHealth::Stuck;
+    let body = Health {
+        ok,
+        simulation,
+        since_progress_s: st.live.heartbeat.age().as_secs_f64(),
+    };
+    (if stopped { LoopHealth::Stuck } else { h }, body)
+}
+
+fn probe_answer(ok: bool, body: Health) -> (StatusCode, Json<Health>) {
+    let status = if ok {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (status, Json(Health { ok, ..body }))
+}
+
+#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "serving, and the simulation loop alive (stepping, or paused or fallen)", body = Health), (status = 503, description = "the loop has made no progress for longer than 2 s while it should step, or has stopped", body = Health)))]
+async fn healthz(State(st): State<AppState>) -> (StatusCode, Json<Health>) {
+    let (h, body) = health(&st);
+    probe_answer(h != LoopHealth::Stuck, body)
+}
+
+#[utoipa::path(get, path = "/readyz", responses((status = 200, description = "serving and stepping", body = Health), (status = 503, description = "not stepping: paused, fallen, stuck or stopped", body = Health)))]
+async fn readyz(State(st): State<AppState>) -> (StatusCode, Json<Health>) {
+    let (h, body) = health(&st);
+    probe_answer(h == LoopHealth::Stepping, body)
 }
 
 #[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "this document (OpenAPI 3.1)", body = Object)))]
@@ -575,6 +667,7 @@ fn routes() -> OpenApiRouter<AppState> {
     use utoipa_axum::routes;
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(healthz))
+        .routes(routes!(readyz))
         .routes(routes!(state))
         .routes(routes!(metrics))
         .routes(routes!(params))
@@ -600,6 +693,7 @@ pub fn router(st: AppState) -> Router {
     api
         // The dashboard: `/` and its files under `/web/`; any other route is a JSON 404.
         .merge(crate::serve::web::routes())
+        .route_layer(axum::middleware::from_fn(crate::serve::guard::require_json))
         .fallback(not_found)
         .method_not_allowed_fallback(|| async {
             ApiError::new(
@@ -618,7 +712,7 @@ pub fn router(st: AppState) -> Router {
 
 #[utoipa::path(get, path = "/api/limits", responses((status = 200, description = "every numeric input bound", body = Limits)))]
 async fn limits() -> Json<Limits> {
-    Json(LIMITS)
+    Json(live_limits())
 }
 
 #[derive(OpenApi)]
@@ -695,7 +789,7 @@ pub fn request_schemas() -> Vec<(&'static str, Value)> {
             strict(
                 json!({
                     "psi": {"type": "number", "minimum": PSI_RANGE.start(), "maximum": PSI_RANGE.end(), "description": "descending drive"},
-                    "ramp_s": {"type": "number", "minimum": 0.0, "description": "ramp time (s); 0 or absent: at once"},
+                    "ramp_s": {"type": "number", "minimum": 0.0, "maximum": bounds::RAMP_S_MAX, "description": "ramp time (s); 0 or absent: at once"},
                 }),
                 &["psi"],
             ),
@@ -712,7 +806,7 @@ pub fn request_schemas() -> Vec<(&'static str, Value)> {
             json!({"oneOf": [
                 strict(json!({"body": body, "impulse": vector(limits::MAX_IMPULSE, "N s")}), &["body", "impulse"]),
                 strict(json!({"body": body, "force": vector(limits::MAX_FORCE, "N"),
-                    "duration_s": {"type": "number", "exclusiveMinimum": 0.0, "maximum": limits::MAX_FORCE_DURATION}}),
+                    "duration_s": {"type": "number", "minimum": bounds::FORCE_DURATION_S_MIN, "maximum": limits::MAX_FORCE_DURATION}}),
                     &["body", "force", "duration_s"]),
             ]}),
         ),
@@ -762,17 +856,41 @@ pub struct Limits {
     force_n_max: f64,
     /// Longest force (s).
     force_duration_s_max: f64,
+    /// Shortest force (s).
+    force_duration_s_min: f64,
+    /// Longest Psi ramp (s).
+    ramp_s_max: f64,
+    /// Impulses waiting for the next step at most (more: 429).
+    impulses_queued_max: usize,
+    /// Forces acting at once at most (more: 429).
+    forces_active_max: usize,
+    /// A reset's set: [min, max] of each bounded value of its `sim` section.
+    #[schema(value_type = Object)]
+    params: Value,
+    /// A reset's probe: wall time (ms) and the real-time factor it must reach.
+    reset_probe_ms: u64,
+    reset_realtime_factor_min: f64,
     /// [min, max] of a numeric rate.
     rate: [f64; 2],
     /// Largest request body (bytes).
     body_bytes_max: usize,
 }
 
-pub const LIMITS: Limits = Limits {
-    psi: [*PSI_RANGE.start(), *PSI_RANGE.end()],
-    impulse_n_s_max: limits::MAX_IMPULSE,
-    force_n_max: limits::MAX_FORCE,
-    force_duration_s_max: limits::MAX_FORCE_DURATION,
-    rate: [RATE_RANGE.0, RATE_RANGE.1],
-    body_bytes_max: MAX_BODY_BYTES,
-};
+/// Every bound, from the constants the server checks against.
+pub fn live_limits() -> Limits {
+    Limits {
+        psi: [*PSI_RANGE.start(), *PSI_RANGE.end()],
+        impulse_n_s_max: limits::MAX_IMPULSE,
+        force_n_max: limits::MAX_FORCE,
+        force_duration_s_max: limits::MAX_FORCE_DURATION,
+        force_duration_s_min: bounds::FORCE_DURATION_S_MIN,
+        ramp_s_max: bounds::RAMP_S_MAX,
+        impulses_queued_max: bounds::MAX_QUEUED_IMPULSES,
+        forces_active_max: bounds::MAX_ACTIVE_FORCES,
+        params: bounds::param_bounds_json(),
+        reset_probe_ms: bounds::PROBE_BUDGET.as_millis() as u64,
+        reset_realtime_factor_min: bounds::PROBE_MIN_FACTOR,
+        rate: [RATE_RANGE.0, RATE_RANGE.1],
+        body_bytes_max: MAX_BODY_BYTES,
+    }
+}

@@ -1,12 +1,13 @@
-//! Who may use the API, checked for every request in one layer, in this order:
+//! Who may use the API, checked for every request in this order (1-3 in one layer before
+//! any route, 4 on the routes):
 //!
 //! 1. **Host** (403, field `Host`): the Host header names this server: a loopback name
 //!    (`localhost`, `127.0.0.1` or any 127/8 address, `[::1]`, any port), the address it is
 //!    bound to (any IP address when bound to all interfaces), or a name given with
 //!    `--allow-host` (`*`: any). A page of `evil.example` whose name is rebound to
 //!    127.0.0.1 (DNS rebinding) sends `Host: evil.example` and is refused.
-//! 2. **Origin** (403, field `Origin`), for requests that change state (any method but
-//!    GET, HEAD, OPTIONS): an `Origin` header, if present, is this server itself (scheme
+//! 2. **Origin** (403, field `Origin`), for requests that change state (POST, PUT, PATCH,
+//!    DELETE; other methods only read or have no route): an `Origin` header, if present, is this server itself (scheme
 //!    `http` or `https`, the Host header's name and port) or one given with
 //!    `--allow-origin` (`*`: any). Browsers send it on every cross-site POST.
 //! 3. **Token** (401, field `Authorization`): with `--token`, mutating requests and the
@@ -140,8 +141,12 @@ fn host_of(req: &Request) -> Option<String> {
     }
 }
 
+/// The methods the API changes state with; any other is a read or has no route (405).
 fn changes_state(m: &Method) -> bool {
-    !matches!(*m, Method::GET | Method::HEAD | Method::OPTIONS)
+    matches!(
+        *m,
+        Method::POST | Method::PUT | Method::PATCH | Method::DELETE
+    )
 }
 
 /// `application/json`, with parameters (`; charset=utf-8`) or not.
@@ -153,7 +158,7 @@ fn is_json(headers: &HeaderMap) -> bool {
         .is_some_and(|t| t.trim().eq_ignore_ascii_case("application/json"))
 }
 
-/// The layer: see the module's documentation.
+/// Rules 1 to 3, before any route: see the module's documentation.
 pub async fn guard(
     State(st): State<AppState>,
     req: Request,
@@ -200,7 +205,13 @@ pub async fn guard(
             return r;
         }
     }
-    if mutating && !is_json(req.headers()) {
+    next.run(req).await
+}
+
+/// Rule 4, on the routes only (a layer of each route: a method a route does not have
+/// still gets 405, an unknown route 404).
+pub async fn require_json(req: Request, next: axum::middleware::Next) -> Response {
+    if changes_state(req.method()) && !is_json(req.headers()) {
         return ApiError::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
             "a request that changes state needs `Content-Type: application/json` (with or without a body)",

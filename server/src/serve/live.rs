@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 use crate::output::rerun_log::{self, About, Logger, Tracing};
+use crate::serve::bounds;
 
 /// When `felis serve` evokes the first step by itself (simulated s): the same early start
 /// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the
@@ -71,7 +72,9 @@ pub enum Command {
     Input(Input),
     Pause,
     Resume,
-    Reset(Option<Box<ParamSet>>),
+    /// Start again from a simulation built (and probed) off the loop: the loop only swaps
+    /// it in.
+    Reset(Box<Prepared>),
     SetRate(Rate),
     /// Start recording to an `.rrd` file (`name` is its validated plain name).
     StartRecording {
@@ -90,12 +93,14 @@ pub enum CommandError {
     Conflict(String),
     /// The recordings folder cannot take a recording (not writable, or too little space).
     Storage(String),
+    /// Too many pushes in flight (the field is named): wait for them to act.
+    TooMany(InputError),
 }
 
 impl std::fmt::Display for CommandError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            CommandError::Input(e) => write!(f, "{e}"),
+            CommandError::Input(e) | CommandError::TooMany(e) => write!(f, "{e}"),
             CommandError::Conflict(m) | CommandError::Storage(m) => write!(f, "{m}"),
         }
     }
@@ -109,6 +114,106 @@ impl From<InputError> for CommandError {
 
 /// What a command answers: the step at which it applied, or why it was refused.
 pub type Reply = Result<u64, CommandError>;
+
+/// A new simulation and its set, built before it reaches the loop ([`Command::Reset`]):
+/// building (and probing) a set never holds up the loop.
+#[derive(Clone)]
+pub struct Prepared {
+    sim: Simulation,
+    params: ParamSet,
+}
+
+impl std::fmt::Debug for Prepared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Prepared({})", self.params.name)
+    }
+}
+
+impl Prepared {
+    pub fn new(params: ParamSet) -> Result<Self, felis_sim::ParamError> {
+        Ok(Prepared {
+            sim: Simulation::new(params.clone())?,
+            params,
+        })
+    }
+
+    pub fn sim(&self) -> &Simulation {
+        &self.sim
+    }
+}
+
+// Built on a blocking thread of the HTTP runtime, run on the loop's.
+const _: fn() = || {
+    fn send<T: Send>() {}
+    send::<Prepared>();
+};
+
+/// A loop that has not shown progress for this long (wall time) while it should step is
+/// stuck: `/healthz` says so. The longest pause between steps of a healthy loop is a step
+/// at the lowest rate (5 ms / 0.01 = 0.5 s).
+pub const STALE_AFTER: Duration = Duration::from_secs(2);
+
+/// What the loop tells `/healthz` and `/readyz`: when it last made progress (stepped, or
+/// had nothing to step: paused or fallen), and whether it is stepping.
+#[derive(Debug)]
+pub struct Heartbeat {
+    base: Instant,
+    /// Milliseconds since `base` of the last progress.
+    at_ms: std::sync::atomic::AtomicU64,
+    stepping: std::sync::atomic::AtomicBool,
+}
+
+/// The loop as `/healthz` and `/readyz` see it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoopHealth {
+    /// Stepping in time.
+    Stepping,
+    /// Alive, with nothing to step (paused or fallen).
+    Idle,
+    /// No progress for longer than [`STALE_AFTER`].
+    Stuck,
+}
+
+impl Heartbeat {
+    fn new() -> Self {
+        Heartbeat {
+            base: Instant::now(),
+            at_ms: 0.into(),
+            stepping: true.into(),
+        }
+    }
+
+    /// The loop made progress at `now`; `stepping`: it is expected to go on stepping.
+    fn beat_at(&self, now: Instant, stepping: bool) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let ms = now.saturating_duration_since(self.base).as_millis() as u64;
+        self.at_ms.store(ms, Relaxed);
+        self.stepping.store(stepping, Relaxed);
+    }
+
+    pub fn health_at(&self, now: Instant) -> LoopHealth {
+        use std::sync::atomic::Ordering::Relaxed;
+        let at = self.base + Duration::from_millis(self.at_ms.load(Relaxed));
+        if now.saturating_duration_since(at) > STALE_AFTER {
+            LoopHealth::Stuck
+        } else if self.stepping.load(Relaxed) {
+            LoopHealth::Stepping
+        } else {
+            LoopHealth::Idle
+        }
+    }
+
+    /// Wall time since the last progress.
+    pub fn age(&self) -> Duration {
+        let at = self.base
+            + Duration::from_millis(self.at_ms.load(std::sync::atomic::Ordering::Relaxed));
+        at.elapsed()
+    }
+
+    pub fn health(&self) -> LoopHealth {
+        self.health_at(Instant::now())
+    }
+}
 
 /// One leg's state for the API.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
@@ -339,6 +444,8 @@ pub struct Live {
     pub snapshot: watch::Receiver<Arc<Snapshot>>,
     /// Subscribe for gait, fall and server events.
     pub events: broadcast::Sender<LiveEvent>,
+    /// The loop's progress, for `/healthz` and `/readyz`.
+    pub heartbeat: Arc<Heartbeat>,
 }
 
 impl Live {
@@ -512,6 +619,8 @@ impl Loop {
             perturbation: None,
             recording_stopped: None,
             storage_checked: Instant::now(),
+            impulses_queued: (0, 0),
+            forces_until: Vec::new(),
         })
     }
 }
@@ -525,11 +634,13 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
     let (ev_tx, _) = broadcast::channel(1024);
     let events = ev_tx.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let heartbeat = Arc::new(Heartbeat::new());
     let ch = Channels {
         commands: cmd_rx,
         snapshots: snap_tx,
         events: ev_tx,
         stop: stop.clone(),
+        heartbeat: heartbeat.clone(),
     };
     let handle = std::thread::Builder::new()
         .name("felis-sim".into())
@@ -540,6 +651,7 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
             commands: cmd_tx,
             snapshot: snap_rx,
             events,
+            heartbeat,
         },
         handle,
     ))
@@ -657,6 +769,10 @@ struct Loop {
     recording_stopped: Option<RecordingStopped>,
     /// When the recording's free space was last checked.
     storage_checked: Instant,
+    /// Impulses queued for the next step: (the step they wait for, how many).
+    impulses_queued: (u64, usize),
+    /// When each force applied acts until (simulated s).
+    forces_until: Vec<f64>,
 }
 
 impl Loop {
@@ -669,14 +785,14 @@ impl Loop {
                 self.paused = false;
                 self.reanchor();
             }
-            Command::Reset(params) => {
-                let params = params.map_or_else(|| (*self.session.params).clone(), |p| *p);
-                let psi = self.sim.psi();
-                self.sim = new_sim(&params, psi).map_err(|e| InputError {
-                    field: "params",
-                    message: e.to_string(),
-                })?;
+            Command::Reset(prepared) => {
+                let Prepared { mut sim, params } = *prepared;
+                // The Psi of this moment (a ramp may have moved it since the build).
+                sim.set_psi(self.sim.psi())?;
+                self.sim = sim;
                 self.session = Session::new(&self.sim, params);
+                self.impulses_queued = (0, 0);
+                self.forces_until.clear();
                 if let Some(l) = &mut self.live_log {
                     l.restart(&self.sim, &live_about());
                 }
@@ -719,8 +835,23 @@ impl Loop {
     }
 
     /// Apply an input now, and log it in the session at this step.
-    fn input(&mut self, input: Input) -> Result<(), InputError> {
+    fn input(&mut self, input: Input) -> Result<(), CommandError> {
+        if let Input::Push { push, .. } = &input {
+            self.check_in_flight(push)?;
+        }
         self.sim.apply(&input)?;
+        let t = self.sim.time();
+        match &input {
+            Input::Push {
+                push: Push::Impulse { .. },
+                ..
+            } => self.impulses_queued.1 += 1,
+            Input::Push {
+                push: Push::Force { duration_s, .. },
+                ..
+            } => self.forces_until.push(t + duration_s),
+            _ => {}
+        }
         match &input {
             Input::FirstStep { .. } => self.evoked = true,
             Input::Push { body, push } => {
@@ -730,6 +861,49 @@ impl Loop {
         }
         self.session.record(self.sim.step_count(), input);
         Ok(())
+    }
+
+    /// Refuse a push beyond [`bounds::MAX_QUEUED_IMPULSES`] impulses waiting for the next
+    /// step or [`bounds::MAX_ACTIVE_FORCES`] forces acting.
+    fn check_in_flight(&mut self, push: &Push) -> Result<(), CommandError> {
+        let (step, t) = (self.sim.step_count(), self.sim.time());
+        if self.impulses_queued.0 != step {
+            self.impulses_queued = (step, 0);
+        }
+        // As the simulation drops them: a force acts while its end is after the time.
+        self.forces_until.retain(|until| *until > t);
+        let refuse =
+            |field, message: String| Err(CommandError::TooMany(InputError { field, message }));
+        match push {
+            Push::Impulse { .. } if self.impulses_queued.1 >= bounds::MAX_QUEUED_IMPULSES => {
+                refuse(
+                    "impulse",
+                    format!(
+                        "{} impulses wait for the next step already (at most {}{})",
+                        self.impulses_queued.1,
+                        bounds::MAX_QUEUED_IMPULSES,
+                        if self.paused {
+                            "; the loop is paused"
+                        } else {
+                            ""
+                        }
+                    ),
+                )
+            }
+            Push::Force { .. } if self.forces_until.len() >= bounds::MAX_ACTIVE_FORCES => refuse(
+                "force",
+                format!(
+                    "{} forces act already (at most {}); the next ends at t = {} s",
+                    self.forces_until.len(),
+                    bounds::MAX_ACTIVE_FORCES,
+                    self.forces_until
+                        .iter()
+                        .cloned()
+                        .fold(f64::INFINITY, f64::min)
+                ),
+            ),
+            _ => Ok(()),
+        }
     }
 
     fn applied(&self, body: String, push: Push) -> Perturbation {
@@ -773,9 +947,20 @@ impl Loop {
         snapshots.send(Arc::new(self.snapshot())).is_ok()
     }
 
-    /// Step `n` times: the automatic first step when due, events out, loggers fed.
-    fn advance(&mut self, n: u64, events: &broadcast::Sender<LiveEvent>) {
-        for _ in 0..n {
+    /// Step `n` times, or fewer once `budget` of wall time has passed (so that the loop
+    /// sees its stop flag and commands every few ms however slow a step is): the automatic
+    /// first step when due, events out, loggers fed. The steps taken.
+    fn advance(
+        &mut self,
+        n: u64,
+        events: &broadcast::Sender<LiveEvent>,
+        budget: Duration,
+    ) -> u64 {
+        let start = Instant::now();
+        for i in 0..n {
+            if i > 0 && start.elapsed() >= budget {
+                return i;
+            }
             if let Some(at) = self.auto_start_s {
                 if !self.evoked && self.sim.time() >= at {
                     // Accepted by construction.
@@ -794,6 +979,7 @@ impl Loop {
                 self.each_logger(|l, sim| l.log(sim, &evs));
             }
         }
+        n
     }
 
     /// Stop the recording if its folder runs short of space (see
@@ -843,7 +1029,7 @@ impl Loop {
         self.anchor = (Instant::now(), self.sim.time());
     }
 
-    /// Steps due now under the pacing (bounded so commands stay responsive).
+    /// Steps due now under the pacing (bounded; [`ADVANCE_BUDGET`] bounds their wall time).
     fn due(&self) -> u64 {
         const MAX_BATCH: u64 = 500;
         if self.paused || self.sim.fallen() {
@@ -862,12 +1048,17 @@ impl Loop {
     }
 }
 
+/// A batch of steps stops after this much wall time: the loop sees its stop flag and its
+/// commands at least this often (plus a publication).
+pub const ADVANCE_BUDGET: Duration = Duration::from_millis(5);
+
 /// The loop's ends of the channels.
 struct Channels {
     commands: mpsc::Receiver<(Command, oneshot::Sender<Reply>)>,
     snapshots: watch::Sender<Arc<Snapshot>>,
     events: broadcast::Sender<LiveEvent>,
     stop: Arc<std::sync::atomic::AtomicBool>,
+    heartbeat: Arc<Heartbeat>,
 }
 
 fn run(mut lp: Loop, ch: Channels) {
@@ -876,6 +1067,7 @@ fn run(mut lp: Loop, ch: Channels) {
         snapshots,
         events,
         stop,
+        heartbeat,
     } = ch;
     let mut last_publish = Instant::now();
     // Steps taken since the last publish.
@@ -907,7 +1099,13 @@ fn run(mut lp: Loop, ch: Channels) {
             }
         }
         let n = lp.due();
-        lp.advance(n, &events);
+        let n = lp.advance(n, &events, ADVANCE_BUDGET);
+        // Progress: it stepped, or it has nothing to step. (Between steps at a low rate it
+        // does neither, for at most a step's time.)
+        let idle = lp.paused || lp.sim.fallen();
+        if n > 0 || idle {
+            heartbeat.beat_at(Instant::now(), !idle);
+        }
         if lp.guard_storage(&events) && !lp.publish(&snapshots) {
             return;
         }
@@ -946,6 +1144,98 @@ mod tests {
         }
     }
 
+    /// A reset to the tests' set.
+    fn reset() -> Command {
+        Command::Reset(Box::new(Prepared::new(options().params).unwrap()))
+    }
+
+    /// Pushes in flight are capped: impulses queued for the next step (while paused), and
+    /// forces acting; a step frees the impulses, a force's end frees it, a reset all.
+    #[test]
+    fn pushes_in_flight_are_capped() {
+        let mut lp = Loop::build(&options()).unwrap();
+        let (events, _) = broadcast::channel(1024);
+        lp.apply(Command::Pause).unwrap();
+        let push = |lp: &mut Loop, push: Push| {
+            lp.apply(Command::Input(Input::Push {
+                body: "pelvis".into(),
+                push,
+            }))
+        };
+        let impulse = Push::Impulse {
+            impulse: [2.0, 0.0],
+        };
+        let force = |d: f64| Push::Force {
+            force: [50.0, 0.0],
+            duration_s: d,
+        };
+        for _ in 0..bounds::MAX_QUEUED_IMPULSES {
+            push(&mut lp, impulse).unwrap();
+        }
+        let e = push(&mut lp, impulse).unwrap_err();
+        assert!(
+            matches!(&e, CommandError::TooMany(i) if i.field == "impulse"),
+            "{e}"
+        );
+        lp.apply(Command::Resume).unwrap();
+        lp.advance(1, &events, Duration::MAX);
+        push(&mut lp, impulse).unwrap();
+        push(&mut lp, force(0.01)).unwrap();
+        for _ in 1..bounds::MAX_ACTIVE_FORCES {
+            push(&mut lp, force(10.0)).unwrap();
+        }
+        let e = push(&mut lp, force(10.0)).unwrap_err();
+        assert!(
+            matches!(&e, CommandError::TooMany(i) if i.field == "force"),
+            "{e}"
+        );
+        // 10 ms later the short one has ended.
+        lp.advance(41, &events, Duration::MAX);
+        push(&mut lp, force(10.0)).unwrap();
+        assert!(push(&mut lp, force(10.0)).is_err());
+        lp.apply(reset()).unwrap();
+        push(&mut lp, force(10.0)).unwrap();
+    }
+
+    /// A batch stops after its wall-time budget, whatever is due.
+    #[test]
+    fn a_batch_keeps_to_its_wall_time_budget() {
+        let mut lp = Loop::build(&options()).unwrap();
+        let (events, _) = broadcast::channel(1024);
+        let start = Instant::now();
+        let n = lp.advance(u64::MAX, &events, ADVANCE_BUDGET);
+        let took = start.elapsed();
+        assert!(n >= 1 && lp.sim.step_count() == n, "{n}");
+        assert!(took < ADVANCE_BUDGET * 4, "{took:?} for {n} steps");
+        // Everything due, given time.
+        assert_eq!(lp.advance(300, &events, Duration::MAX), 300);
+    }
+
+    /// The loop's health: stuck once no progress has shown for longer than STALE_AFTER,
+    /// whether it was stepping or idle; otherwise stepping or idle as last told.
+    #[test]
+    fn a_loop_without_progress_is_stuck() {
+        let h = Heartbeat::new();
+        let t0 = h.base;
+        assert_eq!(h.health_at(t0), LoopHealth::Stepping);
+        h.beat_at(t0 + Duration::from_secs(10), true);
+        let at = |s: f64| t0 + Duration::from_secs_f64(10.0 + s);
+        assert_eq!(h.health_at(at(0.5)), LoopHealth::Stepping);
+        assert_eq!(
+            h.health_at(at(STALE_AFTER.as_secs_f64())),
+            LoopHealth::Stepping
+        );
+        assert_eq!(
+            h.health_at(at(STALE_AFTER.as_secs_f64() + 0.01)),
+            LoopHealth::Stuck
+        );
+        h.beat_at(at(5.0), false);
+        assert_eq!(h.health_at(at(6.0)), LoopHealth::Idle);
+        assert_eq!(h.health_at(at(8.0)), LoopHealth::Stuck);
+        // A clock read before the last beat is not stale.
+        assert_eq!(h.health_at(at(1.0)), LoopHealth::Idle);
+    }
+
     /// The session's experiment replays the loop: the same observation (every joint,
     /// muscle and neuron) and the same gait figures at the same step.
     fn assert_replays(lp: &Loop) {
@@ -973,7 +1263,7 @@ mod tests {
         let mut lp = Loop::build(&options()).unwrap();
         let (events, _) = broadcast::channel(1024);
         let input = |lp: &mut Loop, i: Input| lp.apply(Command::Input(i)).unwrap();
-        lp.advance(1500, &events);
+        lp.advance(1500, &events, Duration::MAX);
         input(
             &mut lp,
             Input::Psi {
@@ -981,7 +1271,7 @@ mod tests {
                 ramp_s: 0.7,
             },
         );
-        lp.advance(1234, &events);
+        lp.advance(1234, &events, Duration::MAX);
         input(
             &mut lp,
             Input::Push {
@@ -999,7 +1289,7 @@ mod tests {
             },
         );
         lp.apply(Command::Resume).unwrap();
-        lp.advance(2000, &events);
+        lp.advance(2000, &events, Duration::MAX);
         input(
             &mut lp,
             Input::Psi {
@@ -1018,18 +1308,18 @@ mod tests {
             },
         );
         lp.apply(Command::SetRate(Rate::Factor(2.0))).unwrap();
-        lp.advance(2777, &events);
+        lp.advance(2777, &events, Duration::MAX);
         assert!(lp.sim.gait().steps(0).len() > 4, "it walks");
         // Under METRICS_SINCE_S the figures are over the whole run, then from it on.
         assert!(lp.sim.time() < METRICS_SINCE_S);
         assert_replays(&lp);
         // After a reset to an inline set, the session starts again from it.
         let overlay = r#"{"name": "softer", "description": "d", "base": "tuned", "overrides": {"body.joints.damping": {"value": 0.03, "source": "gap"}}}"#;
-        lp.apply(Command::Reset(Some(Box::new(
-            ParamSet::from_json(overlay).unwrap(),
-        ))))
+        lp.apply(Command::Reset(Box::new(
+            Prepared::new(ParamSet::from_json(overlay).unwrap()).unwrap(),
+        )))
         .unwrap();
-        lp.advance(3000, &events);
+        lp.advance(3000, &events, Duration::MAX);
         input(
             &mut lp,
             Input::Psi {
@@ -1037,7 +1327,7 @@ mod tests {
                 ramp_s: 1.0,
             },
         );
-        lp.advance(6500, &events);
+        lp.advance(6500, &events, Duration::MAX);
         assert!(lp.sim.time() > METRICS_SINCE_S, "{:?}", lp.sim.status());
         assert!(matches!(
             lp.session.experiment(lp.sim.step_count()).unwrap().params,
@@ -1072,7 +1362,7 @@ mod tests {
             1 => prop::bool::ANY.prop_map(|l| Op::Cmd(Command::Input(Input::FirstStep { first_step: if l { Leg::Left } else { Leg::Right } }))),
             1 => Just(Op::Cmd(Command::Pause)),
             1 => Just(Op::Cmd(Command::Resume)),
-            1 => Just(Op::Cmd(Command::Reset(None))),
+            1 => Just(Op::Cmd(reset())),
             // At the limits exactly: Psi jumps between its bounds, the largest impulse.
             1 => prop::bool::ANY.prop_map(|hi| Op::Cmd(Command::Input(Input::Psi { psi: if hi { 1.0 } else { 0.0 }, ramp_s: 0.0 }))),
             1 => (body, prop::sample::select(vec![-1.0, 0.0, 1.0]), prop::sample::select(vec![-1.0, 1.0])).prop_map(|(b, x, y)| {
@@ -1123,7 +1413,9 @@ mod tests {
                     Op::Cmd(c) => {
                         let _ = lp.apply(c);
                     }
-                    Op::Advance(n) => lp.advance(n, &events),
+                    Op::Advance(n) => {
+                        lp.advance(n, &events, Duration::MAX);
+                    }
                 }
                 prop_assert!(finite_and_not_diverged(&lp), "non-finite or diverged at t = {}: {:?}", lp.sim.time(), lp.sim.status());
                 // The state the API serves says whether the model has fallen.
@@ -1132,11 +1424,11 @@ mod tests {
                 prop_assert_eq!(snap.state.fallen, !matches!(snap.state.status, Status::Running));
             }
             // Whatever happened, a reset brings back a running model that steps.
-            lp.apply(Command::Reset(None)).unwrap();
+            lp.apply(reset()).unwrap();
             lp.apply(Command::Input(Input::Psi { psi: 0.25, ramp_s: 0.0 })).unwrap();
             prop_assert!(!lp.sim.fallen() && lp.sim.time() == 0.0);
-            lp.advance(2000, &events);
-            lp.advance(1000, &events);
+            lp.advance(2000, &events, Duration::MAX);
+            lp.advance(1000, &events, Duration::MAX);
             prop_assert!(!lp.sim.fallen(), "fell after reset: {:?}", lp.sim.status());
             prop_assert!(!lp.sim.gait().steps(0).is_empty(), "no step within 1.5 s of a reset");
             drop(lp);

@@ -1,7 +1,8 @@
 //! The live server: the simulation thread (`live`), the HTTP/JSON API (`api`), who may use
-//! it (`guard`) and the dashboard's files (`web`). Nothing else imports it but `main` and
-//! the benches.
+//! it (`guard`), what the loop can run live (`bounds`) and the dashboard's files (`web`).
+//! Nothing else imports it but `main` and the benches.
 pub mod api;
+pub mod bounds;
 pub mod guard;
 pub mod live;
 pub mod server;
