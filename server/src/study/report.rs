@@ -1568,6 +1568,32 @@ fn md_sensors(m: &mut String, set: &ParamSet, sweep: &[Run]) {
             mech.switch_to_f.switches,
         );
     }
+    // Issue 29: each NPG sensor's silent share of its phase, and its state at the switch.
+    let names = felis_sim::npg_sensors::NPG_SENSORS.map(|(n, _, _)| n);
+    let _ = write!(
+        m,
+        "\nEach NPG sensory neuron (`mechanics.npg_sensors`): the share of its module's phase it is silent (output below {}), and the share of the switches ending that phase at which it is active. A sensor never silent in its phase is a constant drive, not a sensor.\n\n| Psi |",
+        felis_sim::npg_sensors::SILENT_BELOW
+    );
+    for n in names {
+        let _ = write!(m, " {n} silent | {n} active at the switch |");
+    }
+    let _ = write!(m, "\n|---|{}\n", "---|".repeat(2 * names.len()));
+    let pct = |v: Option<f64>| v.map_or("-".into(), |v| format!("{:.0} %", 100.0 * v));
+    for run in sweep {
+        let sn = &run.report.mechanics.npg_sensors;
+        let _ = write!(m, "| {:.2} |", run.report.psi);
+        for n in names {
+            let s = sn.get(n);
+            let _ = write!(
+                m,
+                " {} | {} |",
+                pct(s.and_then(|s| s.silent_share)),
+                pct(s.and_then(|s| s.active_at_switch_share))
+            );
+        }
+        let _ = writeln!(m);
+    }
 }
 
 /// Fig. 9's segments.
