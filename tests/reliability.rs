@@ -834,3 +834,91 @@ fn readyz_says_whether_the_loop_steps() {
     let (code, v) = srv.call("GET", "/healthz", None);
     assert_eq!((code, &v["ok"]), (200, &json!(true)), "{v}");
 }
+
+/// A loopback connection with a receive buffer of a few kB: a client that never reads
+/// fills it, and the server's send buffer behind it, within seconds.
+fn small_buffer_connection(addr: &str) -> std::net::TcpStream {
+    use std::os::fd::FromRawFd;
+    let sa: std::net::SocketAddrV4 = addr.parse().unwrap();
+    // SAFETY: plain socket calls on a descriptor this function owns until it is wrapped.
+    unsafe {
+        let fd = libc::socket(libc::AF_INET, libc::SOCK_STREAM, 0);
+        assert!(fd >= 0);
+        let size: libc::c_int = 2048;
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            &size as *const _ as *const libc::c_void,
+            std::mem::size_of::<libc::c_int>() as u32,
+        );
+        let sin = libc::sockaddr_in {
+            sin_family: libc::AF_INET as libc::sa_family_t,
+            sin_port: sa.port().to_be(),
+            sin_addr: libc::in_addr {
+                s_addr: u32::from(*sa.ip()).to_be(),
+            },
+            sin_zero: [0; 8],
+        };
+        let r = libc::connect(
+            fd,
+            &sin as *const _ as *const libc::sockaddr,
+            std::mem::size_of::<libc::sockaddr_in>() as u32,
+        );
+        assert_eq!(r, 0, "connect: {}", std::io::Error::last_os_error());
+        std::net::TcpStream::from_raw_fd(fd)
+    }
+}
+
+/// Issue 30: SIGTERM ends the server within 5 s whatever its clients do: stream clients
+/// that never read (their buffers full), a half-sent request head, a half-sent body. The
+/// recording in progress is closed whole.
+#[test]
+fn sigterm_ends_the_server_within_5_s_whatever_the_clients_do() {
+    use std::io::Write;
+    let dir = temp_dir("sigterm");
+    let mut srv = Server::start(&[
+        "--rerun-port",
+        "0",
+        "--record",
+        "term",
+        "--recordings-dir",
+        dir.to_str().unwrap(),
+    ]);
+    let addr = addr_of(&srv);
+    let _streams: Vec<_> = (0..3)
+        .map(|_| {
+            let mut c = small_buffer_connection(&addr);
+            write!(c, "GET /api/stream HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+            c
+        })
+        .collect();
+    let mut head = std::net::TcpStream::connect(&addr).unwrap();
+    write!(head, "GET /api/state HTTP/1.1\r\nHost: {addr}\r\n").unwrap();
+    let mut body = std::net::TcpStream::connect(&addr).unwrap();
+    write!(
+        body,
+        "PUT /api/psi HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{\"psi\""
+    )
+    .unwrap();
+    // The snapshots (about 3 kB, 30 a second) fill the never-read buffers meanwhile.
+    srv.wait_sim(4.0);
+    Command::new("kill")
+        .arg(srv.child.id().to_string())
+        .status()
+        .unwrap();
+    let sent = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = srv.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            sent.elapsed() < Duration::from_secs(5),
+            "felis serve still running 5 s after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    eprintln!("ended {:?} after SIGTERM: {status}", sent.elapsed());
+    assert!(status.success(), "{status}");
+    verify(&dir.join("term.rrd"));
+}

@@ -1,5 +1,6 @@
 //! `felis serve`: the bind rule, the simulation loop and the HTTP API started together,
-//! and a graceful shutdown on SIGINT or SIGTERM that closes any recording.
+//! and a graceful shutdown on SIGINT or SIGTERM that closes any recording, with a deadline
+//! ([`SHUTDOWN_GRACE`]) after which connections still open are dropped.
 
 use super::{api, guard, live};
 use crate::catalog::{load_params, SetArgs};
@@ -146,6 +147,11 @@ pub struct Server {
     served: tokio::task::JoinHandle<std::io::Result<()>>,
 }
 
+/// After shutdown begins, connections still open this long (wall time) are dropped: a
+/// client that stopped reading its stream, or a request half sent, cannot hold the
+/// process.
+pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(3);
+
 /// Start the loop and serve the API on `bind` until `shutdown` completes: `felis serve`
 /// and the benches start the same server (loopback names only).
 pub fn start(
@@ -190,14 +196,28 @@ pub fn start_with(
     });
     // At shutdown, stop the loop first: that ends the event streams (their snapshot
     // channel closes), which graceful shutdown would otherwise wait for forever.
+    // Connections still open SHUTDOWN_GRACE after that are dropped with the runtime.
     let stop = live.stop.clone();
     let served = rt.spawn(async move {
-        axum::serve(listener, app)
-            .with_graceful_shutdown(async move {
-                shutdown.await;
-                stop.store(true, std::sync::atomic::Ordering::Relaxed);
-            })
-            .await
+        let (began, deadline) = tokio::sync::oneshot::channel::<()>();
+        let serve = axum::serve(listener, app).with_graceful_shutdown(async move {
+            shutdown.await;
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            let _ = began.send(());
+        });
+        tokio::select! {
+            r = serve => r,
+            _ = async {
+                let _ = deadline.await;
+                tokio::time::sleep(SHUTDOWN_GRACE).await;
+            } => {
+                eprintln!(
+                    "felis: connections still open {} s after shutdown began: dropped",
+                    SHUTDOWN_GRACE.as_secs()
+                );
+                Ok(())
+            }
+        }
     });
     Ok(Server {
         live,
@@ -209,8 +229,9 @@ pub fn start_with(
 }
 
 impl Server {
-    /// Serve until the shutdown future completes, then stop the loop (it closes any
-    /// recording), whatever connections are still open.
+    /// Serve until the shutdown future completes and the connections end (at most
+    /// [`SHUTDOWN_GRACE`] more), then stop the loop (it closes any recording), whatever
+    /// connections are still open.
     pub fn wait(self) -> Result<()> {
         let served = self.rt.block_on(self.served);
         Self::finish(self.live, self.sim_thread, self.rt);
