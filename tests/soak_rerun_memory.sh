@@ -24,8 +24,8 @@ curl -sN 127.0.0.1:$ha/api/stream >/dev/null 2>&1 &
   i=0
   while true; do
     psi=$([ $((i % 2)) = 0 ] && echo 0.27 || echo 0.23)
-    curl -s -m 5 -X PUT 127.0.0.1:$ha/api/psi -d "{\"psi\": $psi, \"ramp_s\": 0.5}" >/dev/null || true
-    curl -s -m 5 -X POST 127.0.0.1:$ha/api/perturb -d '{"body": "pelvis", "impulse": [0.02, 0]}' >/dev/null || true
+    curl -s -m 5 -H 'Content-Type: application/json' -X PUT 127.0.0.1:$ha/api/psi -d "{\"psi\": $psi, \"ramp_s\": 0.5}" >/dev/null || true
+    curl -s -m 5 -H 'Content-Type: application/json' -X POST 127.0.0.1:$ha/api/perturb -d '{"body": "pelvis", "impulse": [0.02, 0]}' >/dev/null || true
     i=$((i + 1))
     sleep 1
   done
