@@ -109,6 +109,34 @@ fn a_token_guards_mutations_and_the_stream() {
     assert!(String::from_utf8_lossy(&first).contains("event:"));
 }
 
+/// A token with `+`, `/` and `=` reaches the stream percent-encoded, as the dashboard's
+/// encodeURIComponent sends it (on main such a stream was refused with 401).
+#[test]
+fn a_percent_encoded_query_token_opens_the_stream() {
+    let token = "felis+token/with=signs01";
+    let srv = Server::start(&["--rerun-port", "0", "--token", token]);
+    let url = |p: &str| format!("{}{p}", srv.base);
+    let (code, r) = status(
+        with_auth(
+            "GET",
+            &url("/api/stream?access_token=felis%2Btoken%2Fwith%3Dsigns01"),
+            None,
+        )
+        .call(),
+    );
+    assert_eq!(code, 200);
+    drop(r);
+    let (code, _) = status(
+        with_auth(
+            "GET",
+            &url("/api/stream?access_token=felis%2Btoken%2Fwith%3Dsigns02"),
+            None,
+        )
+        .call(),
+    );
+    assert_eq!(code, 401);
+}
+
 #[test]
 fn binding_off_loopback_needs_a_long_enough_token() {
     let run = |args: &[&str]| {

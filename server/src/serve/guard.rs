@@ -230,16 +230,40 @@ fn token_given(req: &Request, token: &str) -> bool {
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.strip_prefix("Bearer "));
+    // As a browser sends it: percent-encoded (the dashboard's encodeURIComponent turns
+    // `+`, `/` and `=` into %2B, %2F, %3D).
     let query = req
         .uri()
         .query()
-        .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("access_token=")));
-    let given = header.or(if req.uri().path() == "/api/stream" {
-        query
-    } else {
-        None
-    });
-    given.is_some_and(|g| token_matches(g, token))
+        .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("access_token=")))
+        .and_then(percent_decode);
+    let given = header
+        .map(str::to_string)
+        .or(if req.uri().path() == "/api/stream" {
+            query
+        } else {
+            None
+        });
+    given.is_some_and(|g| token_matches(&g, token))
+}
+
+/// `%XX` escapes decoded (a `+` stays a `+`: tokens have no spaces); None for a broken
+/// escape or bytes that are not UTF-8.
+fn percent_decode(s: &str) -> Option<String> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
 }
 
 /// Constant time in the token's content (its length may show).
@@ -314,6 +338,37 @@ mod tests {
         ] {
             assert!(!a.origin_allowed(no, h), "{no}");
         }
+    }
+
+    #[test]
+    fn query_tokens_are_percent_decoded() {
+        assert_eq!(
+            percent_decode("a%2Bb%2Fc%3D%3D").as_deref(),
+            Some("a+b/c==")
+        );
+        assert_eq!(
+            percent_decode("plain+token").as_deref(),
+            Some("plain+token")
+        );
+        assert_eq!(percent_decode("bad%2"), None);
+        assert_eq!(percent_decode("bad%zz"), None);
+        assert_eq!(percent_decode("%FF"), None, "not UTF-8");
+        let token = "s3cret+with/slash=";
+        let req = |q: &str| {
+            Request::builder()
+                .uri(format!("/api/stream?x=1&access_token={q}"))
+                .body(axum::body::Body::empty())
+                .unwrap()
+        };
+        assert!(token_given(&req("s3cret%2Bwith%2Fslash%3D"), token));
+        assert!(token_given(&req("s3cret+with/slash="), token));
+        assert!(!token_given(&req("s3cret%2Bwith%2Fslash"), token));
+        // Only the stream takes a query token.
+        let other = Request::builder()
+            .uri("/api/state?access_token=s3cret%2Bwith%2Fslash%3D")
+            .body(axum::body::Body::empty())
+            .unwrap();
+        assert!(!token_given(&other, token));
     }
 
     #[test]
