@@ -950,3 +950,54 @@ fn sigterm_ends_the_server_within_5_s_whatever_the_clients_do() {
     assert!(status.success(), "{status}");
     verify(&dir.join("term.rrd"));
 }
+
+/// `--access-log`: a line per request with method, path, status and latency on stderr,
+/// refusals included, and never the query (which may carry a token).
+#[test]
+fn the_access_log_has_a_line_per_request_and_no_query() {
+    use std::io::{BufRead, Read};
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args([
+            "serve",
+            "--bind",
+            "127.0.0.1:0",
+            "--rerun-port",
+            "0",
+            "--access-log",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let base = line
+        .trim()
+        .strip_prefix("felis: listening on ")
+        .unwrap()
+        .to_string();
+    let state = ureq::get(&format!("{base}/api/state?access_token=hidden-secret")).call();
+    assert_eq!(state.unwrap().status(), 200);
+    let refused = ureq::put(&format!("{base}/api/psi"))
+        .set("Content-Type", "text/plain")
+        .send_string(r#"{"psi": 0.3}"#);
+    assert!(matches!(refused, Err(ureq::Error::Status(415, _))));
+    child.kill().unwrap();
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    let _ = child.wait();
+    let logged = |m: &str, p: &str, code: u16| {
+        err.lines()
+            .any(|l| l.starts_with(&format!("felis: {m} {p} {code} ")) && l.ends_with(" ms"))
+    };
+    assert!(logged("GET", "/api/state", 200), "{err}");
+    assert!(logged("PUT", "/api/psi", 415), "{err}");
+    assert!(!err.contains("hidden-secret"), "{err}");
+}

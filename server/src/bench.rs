@@ -136,6 +136,7 @@ fn serve_on_loopback(
             recordings_dir: dir.to_path_buf(),
             token: None,
             rerun,
+            access_log: false,
         },
         std::future::pending(),
     )

@@ -34,6 +34,8 @@ pub struct AppState {
     pub rerun_into_viewer: bool,
     /// The page of the Rerun web viewer the server hosts, opened on the stream.
     pub viewer_url: Option<String>,
+    /// One line per request on stderr (`--access-log`).
+    pub access_log: bool,
 }
 
 /// An API error: status, message, and the offending field if there is one.
@@ -707,7 +709,33 @@ pub fn router(st: AppState) -> Router {
             st.clone(),
             crate::serve::guard::guard,
         ))
+        // Outermost, so that it sees every answer, the guard's refusals too.
+        .layer(axum::middleware::from_fn_with_state(
+            st.clone(),
+            log_request,
+        ))
         .with_state(st)
+}
+
+/// `--access-log`: method, path (never the query, which may hold a token), status and
+/// latency of each request, one line on stderr.
+async fn log_request(
+    State(st): State<AppState>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    if !st.access_log {
+        return next.run(req).await;
+    }
+    let (method, path) = (req.method().clone(), req.uri().path().to_string());
+    let start = std::time::Instant::now();
+    let res = next.run(req).await;
+    eprintln!(
+        "felis: {method} {path} {} {:.1} ms",
+        res.status().as_u16(),
+        1e3 * start.elapsed().as_secs_f64()
+    );
+    res
 }
 
 #[utoipa::path(get, path = "/api/limits", responses((status = 200, description = "every numeric input bound", body = Limits)))]

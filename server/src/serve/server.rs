@@ -52,6 +52,9 @@ pub struct ServeArgs {
     /// besides the server's own (repeatable; `*`: any). Others get 403.
     #[arg(long = "allow-origin", value_name = "ORIGIN")]
     pub allow_origins: Vec<String>,
+    /// One line per request on stderr: method, path (without the query), status, latency.
+    #[arg(long)]
+    pub access_log: bool,
 }
 
 /// The bind rule: loopback is open to this machine's users only; any other address
@@ -113,6 +116,7 @@ pub fn main(a: ServeArgs) -> Result<()> {
             recordings_dir: a.recordings_dir,
             token: a.token,
             rerun: rerun_log::live(&a.rerun)?,
+            access_log: a.access_log,
         },
         &a.allow_hosts,
         &a.allow_origins,
@@ -135,6 +139,8 @@ pub struct Start {
     pub recordings_dir: std::path::PathBuf,
     pub token: Option<String>,
     pub rerun: Option<rerun_log::Live>,
+    /// One line per request on stderr.
+    pub access_log: bool,
 }
 
 /// A running server: the simulation thread and the HTTP API on its own runtime (two
@@ -193,6 +199,7 @@ pub fn start_with(
         rerun_url: s.rerun.as_ref().map(|l| l.url.clone()),
         rerun_into_viewer: s.rerun.as_ref().is_some_and(|l| l.into_viewer),
         viewer_url: s.rerun.as_ref().and_then(|l| l.viewer_url.clone()),
+        access_log: s.access_log,
     });
     // At shutdown, stop the loop first: that ends the event streams (their snapshot
     // channel closes), which graceful shutdown would otherwise wait for forever.
