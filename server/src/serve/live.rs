@@ -950,12 +950,7 @@ impl Loop {
     /// Step `n` times, or fewer once `budget` of wall time has passed (so that the loop
     /// sees its stop flag and commands every few ms however slow a step is): the automatic
     /// first step when due, events out, loggers fed. The steps taken.
-    fn advance(
-        &mut self,
-        n: u64,
-        events: &broadcast::Sender<LiveEvent>,
-        budget: Duration,
-    ) -> u64 {
+    fn advance(&mut self, n: u64, events: &broadcast::Sender<LiveEvent>, budget: Duration) -> u64 {
         let start = Instant::now();
         for i in 0..n {
             if i > 0 && start.elapsed() >= budget {
