@@ -678,34 +678,30 @@ fn ramps_durations_and_pushes_in_flight_are_bounded() {
             "{body}: {v}"
         );
     }
-    // Paused, impulses queue for the next step: a few are taken, then refused.
+    // Paused, impulses queue for the next step and forces stay in flight: up to each
+    // cap they are taken, then refused.
     srv.ok("POST", "/api/pause", json!({}));
-    let max = limits["impulses_queued_max"].as_u64().unwrap();
-    assert!((1..=10).contains(&max), "{limits}");
-    for i in 0..=max {
-        let (code, v) = srv.call(
-            "POST",
-            "/api/perturb",
-            Some(r#"{"body": "pelvis", "impulse": [2, 0]}"#),
-        );
-        if i < max {
-            assert_eq!(code, 200, "impulse {i}: {v}");
-        } else {
-            assert_eq!((code, v["field"].as_str()), (429, Some("impulse")), "{v}");
-        }
-    }
-    let max = limits["forces_active_max"].as_u64().unwrap();
-    assert!((1..=10).contains(&max), "{limits}");
-    for i in 0..=max {
-        let (code, v) = srv.call(
-            "POST",
-            "/api/perturb",
-            Some(r#"{"body": "spine", "force": [50, 0], "duration_s": 10}"#),
-        );
-        if i < max {
-            assert_eq!(code, 200, "force {i}: {v}");
-        } else {
-            assert_eq!((code, v["field"].as_str()), (429, Some("force")), "{v}");
+    for (cap, push, field) in [
+        (
+            "impulses_queued_max",
+            r#"{"body": "pelvis", "impulse": [2, 0]}"#,
+            "impulse",
+        ),
+        (
+            "forces_active_max",
+            r#"{"body": "spine", "force": [50, 0], "duration_s": 10}"#,
+            "force",
+        ),
+    ] {
+        let max = limits[cap].as_u64().unwrap();
+        assert!((1..=10).contains(&max), "{limits}");
+        for i in 0..=max {
+            let (code, v) = srv.call("POST", "/api/perturb", Some(push));
+            if i < max {
+                assert_eq!(code, 200, "{field} {i}: {v}");
+            } else {
+                assert_eq!((code, v["field"].as_str()), (429, Some(field)), "{v}");
+            }
         }
     }
     // A reset clears them.

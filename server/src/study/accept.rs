@@ -122,6 +122,15 @@ fn listed(v: impl IntoIterator<Item = Option<f64>>, scale: f64, digits: usize) -
         .join(" ")
 }
 
+/// Items joined by `sep`, or `none` for no items.
+fn joined_or(items: &[String], sep: &str, none: &str) -> String {
+    if items.is_empty() {
+        none.to_string()
+    } else {
+        items.join(sep)
+    }
+}
+
 /// The span of values to 2 decimals: "lo-hi", one value when they agree, "-" for none.
 fn span(v: impl IntoIterator<Item = f64>) -> String {
     let v: Vec<f64> = v.into_iter().collect();
@@ -314,11 +323,7 @@ fn cat_leg_checks(
         ),
         check(
             "no value at the edge of a range without a literature source",
-            if edge.is_empty() {
-                "none".to_string()
-            } else {
-                edge.join(", ")
-            },
+            joined_or(&edge, ", ", "none"),
             edge.is_empty(),
         ),
     ]
@@ -328,14 +333,11 @@ fn bounds_check(params: &ParamSet, bounds: &felis_sim::bounds::Bounds) -> Check 
     let v = bounds.check(params);
     check(
         "every body value inside its physiological range",
-        if v.is_empty() {
-            "all inside".to_string()
-        } else {
-            v.iter()
-                .map(|v| v.path.clone())
-                .collect::<Vec<_>>()
-                .join(", ")
-        },
+        joined_or(
+            &v.iter().map(|v| v.path.clone()).collect::<Vec<_>>(),
+            ", ",
+            "all inside",
+        ),
         v.is_empty(),
     )
 }
@@ -429,11 +431,7 @@ fn speed_checks(study: &[&Report]) -> [Check; 5] {
     [
         check(
             "Psi 0.05-0.45: no fall or stall in 30 s",
-            if falls.is_empty() {
-                "none".into()
-            } else {
-                falls.join("; ")
-            },
+            joined_or(&falls, "; ", "none"),
             falls.is_empty(),
         ),
         check(
