@@ -229,11 +229,11 @@ def sets(paths):
             "force sensor of the NPG and MOSS reads at the neutral posture what it read on the "
             "paper's body; untuned.",
             calibration(lumped, paths), base="cat-leg"),
-        os.path.join(ROOT, "docs", "cat-leg", "floor-p10.json"): overlay(
-            "physio-p10+floor",
-            "Diagnostic (issue 29 step 1): physio-p10 with the force-length floor and nothing "
-            "else changed: active force zero below 0.5 optimal lengths, joining the BSL curve "
-            "at 0.75.",
+        os.path.join(ROOT, "sim", "params", "floor-p10.json"): overlay(
+            "floor-p10",
+            "physio-p10 with the force-length floor and nothing else changed (issue 29 step "
+            "1): active force zero below 0.5 optimal lengths, joining the BSL curve at 0.75; "
+            "untuned, the base of the fourth cat-leg search.",
             floor),
         os.path.join(ROOT, "docs", "cat-leg", "paths-p10.json"): overlay(
             "physio-p10+paths",

@@ -458,6 +458,8 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("cat-leg-cal", include_str!("../params/cat-leg-cal.json")),
     // cat-leg-cal with the load sensor on f_Gas (a named departure from Table 3).
     ("cat-leg-load", include_str!("../params/cat-leg-load.json")),
+    // physio-p10 with the force-length floor alone (issue 29 step 1; fit_paths.py likewise).
+    ("floor-p10", include_str!("../params/floor-p10.json")),
 ];
 
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// The shipped search spaces (`server/tune/`), embedded so `--space NAME` works from any
 /// folder.
-pub const SPACES: [(&str, &str); 15] = [
+pub const SPACES: [(&str, &str); 16] = [
     ("space", include_str!("../../../tune/space.json")),
     ("space-walk", include_str!("../../../tune/space-walk.json")),
     (
@@ -63,10 +63,15 @@ pub const SPACES: [(&str, &str); 15] = [
         "space-catleg2",
         include_str!("../../../tune/space-catleg2.json"),
     ),
-    // The third, on cat-leg-load: the stance row of Table 6 and the neutral hip freed.
+    // The third: the second's values on cat-leg-load (the load sensor on f_Gas).
     (
         "space-catleg3",
         include_str!("../../../tune/space-catleg3.json"),
+    ),
+    // The fourth: space-physio10's values on floor-p10 (the force-length floor alone).
+    (
+        "space-floor1",
+        include_str!("../../../tune/space-floor1.json"),
     ),
 ];
 
