@@ -468,10 +468,99 @@ fn a_filling_disk_stops_the_recording_whole_and_the_loop_goes_on() {
     let bytes = std::fs::metadata(&path).unwrap().len();
     assert!(bytes > 8 << 20, "{bytes} bytes");
     verify(&path);
-    assert_eq!(srv.get("/api/recordings")["recordings"][0]["name"], "fill");
+    // What it holds exports, outside the full disk; the list says why it stopped.
+    assert!(export_rows(&path, "fill-export") > 100);
+    let listed = &srv.get("/api/recordings")["recordings"][0];
+    assert_eq!(listed["name"], "fill");
+    assert_eq!(listed["stopped"], stopped["reason"], "{listed}");
+    // The file says so itself, in its properties.
+    let (_, printed) = rerun_cli(&["rrd", "print", path.to_str().unwrap()]);
+    assert!(
+        printed.contains("/__properties/stopped"),
+        "no stopped property in {}",
+        &printed[..printed.len().min(2000)]
+    );
     // With too little space left, a new one is refused up front.
     let (code, v) = srv.call("POST", "/api/recordings", Some(r#"{"name": "more"}"#));
     assert_eq!(code, 507, "{v}");
+}
+
+/// `felis export` of `rrd` into a CSV outside its folder: the table's line count.
+fn export_rows(rrd: &std::path::Path, tag: &str) -> usize {
+    let out = temp_dir(tag).join("export.csv");
+    let export = Command::new(env!("CARGO_BIN_EXE_felis"))
+        .arg("export")
+        .arg(rrd)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        export.status.success(),
+        "felis export {}: {}",
+        rrd.display(),
+        String::from_utf8_lossy(&export.stderr)
+    );
+    std::fs::read_to_string(&out).unwrap().lines().count()
+}
+
+#[test]
+fn a_disk_filled_by_another_process_stops_the_recording_with_its_write_error() {
+    // No reserve (--min-free-mb 0): only the failed write can stop this recording.
+    let disk = Tmpfs::mount("tmpfs-filled", "16m");
+    let stderr = temp_dir("filled-stderr").join("stderr.txt");
+    let srv = Server::start_logging(
+        &[
+            "--rate",
+            "max",
+            "--rerun-port",
+            "0",
+            "--min-free-mb",
+            "0",
+            "--recordings-dir",
+            disk.0.to_str().unwrap(),
+        ],
+        &stderr,
+    );
+    srv.ok("POST", "/api/recordings", json!({"name": "cut"}));
+    // Some of it on disk (the file sink writes every half second)...
+    let file = disk.0.join("cut.rrd");
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while std::fs::metadata(&file).map_or(0, |m| m.len()) < 2 << 20 {
+        assert!(std::time::Instant::now() < deadline, "nothing written");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // ...then another process takes what is left of the disk.
+    {
+        use std::io::Write;
+        let mut filler = std::fs::File::create(disk.0.join("filler")).unwrap();
+        let block = vec![0u8; 1 << 16];
+        while filler.write_all(&block).is_ok() {}
+    }
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    let s = loop {
+        let s = srv.get("/api/state");
+        if !s["recording_stopped"].is_null() {
+            break s;
+        }
+        assert!(std::time::Instant::now() < deadline, "still recording: {s}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let reason = s["recording_stopped"]["reason"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert!(reason.contains("writing the file failed"), "{reason}");
+    assert!(s["recording"].is_null(), "{s}");
+    // Marked in the list, said on stderr (Rerun's own error and Felis's line).
+    let list = srv.get("/api/recordings");
+    assert_eq!(list["recordings"][0]["name"], "cut", "{list}");
+    assert_eq!(list["recordings"][0]["stopped"], reason.as_str(), "{list}");
+    let said = std::fs::read_to_string(&stderr).unwrap();
+    assert!(said.contains("recording `cut` stopped"), "{said}");
+    assert!(said.contains("Failed to write"), "{said}");
+    // What reached the disk still exports: the steps whose every channel was written.
+    assert!(export_rows(&file, "cut-export") > 100);
 }
 
 #[test]
@@ -516,11 +605,10 @@ fn sigkill_while_recording_loses_at_most_the_flush_interval() {
         "SIGKILL after {:.2} s of recording: {rows} rows, {lost:.2} s lost",
         t_kill - t0
     );
-    // The documented flush interval is 0.5 s; 0.25 s more for the kill's own latency and a
-    // loaded machine's writer thread (0.02 s lost when measured, release build).
+    // The documented bound (docs/server.md): at most 0.5 s, twice the flush interval.
     assert!(
-        lost <= 0.75,
-        "lost {lost:.2} s, more than the 0.5 s flush interval and a 0.25 s margin"
+        lost <= 0.5,
+        "lost {lost:.2} s, more than the documented 0.5 s"
     );
     assert!(rows > 0);
     // The Rerun CLI's own check loads and interprets what is there; only the footer (the

@@ -22,10 +22,21 @@ impl Server {
 
     /// On a given address (a fixed port lets a restarted server come back on it).
     pub fn start_on(bind: &str, args: &[&str]) -> Self {
+        Self::spawn(bind, args, Stdio::inherit())
+    }
+
+    /// On an ephemeral loopback port, its stderr written to `stderr`.
+    pub fn start_logging(args: &[&str], stderr: &std::path::Path) -> Self {
+        let file = std::fs::File::create(stderr).expect("a file for stderr");
+        Self::spawn("127.0.0.1:0", args, file.into())
+    }
+
+    fn spawn(bind: &str, args: &[&str], stderr: Stdio) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
             .args(["serve", "--bind", bind])
             .args(args)
             .stdout(Stdio::piped())
+            .stderr(stderr)
             .spawn()
             .expect("start felis serve");
         let mut line = String::new();

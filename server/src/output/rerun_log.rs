@@ -439,6 +439,19 @@ impl Logger {
         );
     }
 
+    /// Say in the recording's properties that the server stopped it, and why (the
+    /// viewer shows it beside the set and the command line).
+    pub fn mark_stopped(&self, reason: &str, t: f64, step: u64) {
+        let _ = self.rec.send_property(
+            "stopped",
+            &text_values(&[
+                ("reason", reason.to_string()),
+                ("t_s", t.to_string()),
+                ("step", step.to_string()),
+            ]),
+        );
+    }
+
     /// Flush everything logged so far (a file sink then holds it all).
     pub fn flush(&self) {
         let _ = self.rec.flush_blocking();

@@ -276,15 +276,20 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
     };
     let handle = trace_query(engine, &sources);
     let (t_col, step_col, cols) = trace_positions(&handle, &sources).map_err(at)?;
+    // The first step that lacks a channel, and which: a file whose last writes failed (a
+    // full disk) ends in such steps, and the table stops before them; a gap followed by
+    // whole steps again is an error.
+    let mut cut: Option<(i64, String)> = None;
     for batch in handle.into_batch_iter() {
         let ts = batch.column(t_col).as_primitive::<DurationNanosecondType>();
         let steps = batch.column(step_col).as_primitive::<Int64Type>();
-        for row in 0..batch.num_rows() {
+        'rows: for row in 0..batch.num_rows() {
             let mut values = Vec::with_capacity(cols.len());
             for (&c, (e, k)) in cols.iter().zip(&sources) {
                 let list = batch.column(c).as_list::<i32>();
                 if list.is_null(row) {
-                    return Err(at(format!("step {} has no {e}", steps.value(row))));
+                    cut.get_or_insert((steps.value(row), e.clone()));
+                    continue 'rows;
                 }
                 let v = list.value(row);
                 let v = v.as_primitive::<Float64Type>();
@@ -292,6 +297,12 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
                     return Err(at(format!("{e} has {} values, not {}", v.len(), k + 1)));
                 }
                 values.push(v.value(*k));
+            }
+            if let Some((step, e)) = &cut {
+                return Err(at(format!(
+                    "step {step} has no {e}, but step {} is whole",
+                    steps.value(row)
+                )));
             }
             let mut values = values.into_iter();
             for (i, col) in table.columns.iter_mut().enumerate() {
@@ -303,6 +314,15 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
                 }
             }
         }
+    }
+    if let Some((step, e)) = cut {
+        table
+            .metadata
+            .push(("felis.cut_at_step".into(), step.to_string()));
+        eprintln!(
+            "felis: {}: from step {step} on the recording lacks {e} (its last writes failed); the table ends before it",
+            path.display()
+        );
     }
     Ok(table)
 }

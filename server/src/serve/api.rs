@@ -449,6 +449,10 @@ struct RecordingEntry {
     bytes: u64,
     /// Whether it is the recording in progress.
     recording: bool,
+    /// Why the server stopped it by itself (a full disk, a failed write), if it did since
+    /// it started; the file's `stopped` property says so for good.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    stopped: Option<String>,
 }
 
 #[derive(serde::Serialize, ToSchema)]
@@ -462,6 +466,7 @@ struct Recordings {
 #[utoipa::path(get, path = "/api/recordings", responses((status = 200, description = "the recordings folder's `.rrd` files", body = Recordings)))]
 async fn list_recordings(State(st): State<AppState>) -> Json<Recordings> {
     let current = st.live.snapshot.borrow().state.recording.clone();
+    let stopped = st.live.stopped.lock().expect("not poisoned").clone();
     let mut list = Vec::new();
     if let Ok(dir) = std::fs::read_dir(&st.recordings_dir) {
         for e in dir.flatten() {
@@ -474,10 +479,12 @@ async fn list_recordings(State(st): State<AppState>) -> Json<Recordings> {
                     .to_string();
                 let bytes = e.metadata().map(|m| m.len()).unwrap_or(0);
                 let recording = current.as_deref() == Some(name.as_str());
+                let stopped = stopped.get(&name).map(|s| s.reason.clone());
                 list.push(RecordingEntry {
                     name,
                     bytes,
                     recording,
+                    stopped,
                 });
             }
         }

@@ -16,6 +16,7 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 use crate::output::rerun_log::{self, About, Logger, Tracing};
 use crate::serve::bounds;
+use rerun::external::re_log;
 
 /// When `felis serve` evokes the first step by itself (simulated s): the same early start
 /// as headless runs. (After 0.5 s of standing the tuned set falls on its first step: the
@@ -263,6 +264,9 @@ pub struct RecordingStopped {
     pub step: u64,
 }
 
+/// The recordings the server stopped by itself, by name.
+pub type StoppedRecordings = Arc<Mutex<std::collections::BTreeMap<String, RecordingStopped>>>;
+
 /// What the event stream carries: the simulation's events and the server's own.
 #[derive(Debug, Clone, Serialize)]
 #[serde(untagged)]
@@ -281,9 +285,10 @@ pub enum ServerEvent {
 /// needed to start one (`--min-free-mb`), so the file is closed whole before the disk
 /// fills.
 const STOP_RECORDING_FREE_SHARE: u64 = 2;
-/// A live recording's data reaches its file at least this often (wall time): what a
-/// SIGKILL can lose.
-pub const RECORDING_FLUSH_EVERY: Duration = Duration::from_millis(500);
+/// A live recording's data reaches its file at least this often (wall time): half the
+/// documented bound on what a SIGKILL loses (0.5 s), the other half for the writer thread's
+/// own lag on a loaded machine.
+pub const RECORDING_FLUSH_EVERY: Duration = Duration::from_millis(250);
 /// How often (wall time) the loop checks the recording's free space.
 const STORAGE_CHECK_EVERY: Duration = Duration::from_millis(250);
 
@@ -446,6 +451,8 @@ pub struct Live {
     pub events: broadcast::Sender<LiveEvent>,
     /// The loop's progress, for `/healthz` and `/readyz`.
     pub heartbeat: Arc<Heartbeat>,
+    /// The recordings the loop stopped by itself, and why.
+    pub stopped: StoppedRecordings,
 }
 
 impl Live {
@@ -618,6 +625,8 @@ impl Loop {
             min_free_bytes: opts.min_free_bytes,
             perturbation: None,
             recording_stopped: None,
+            stopped: StoppedRecordings::default(),
+            sdk_errors: re_log::add_log_msg_receiver(re_log::LevelFilter::ERROR),
             storage_checked: Instant::now(),
             impulses_queued: (0, 0),
             forces_until: Vec::new(),
@@ -635,6 +644,7 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
     let events = ev_tx.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let heartbeat = Arc::new(Heartbeat::new());
+    let stopped = lp.stopped.clone();
     let ch = Channels {
         commands: cmd_rx,
         snapshots: snap_tx,
@@ -652,6 +662,7 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
             snapshot: snap_rx,
             events,
             heartbeat,
+            stopped,
         },
         handle,
     ))
@@ -776,6 +787,11 @@ struct Loop {
     min_free_bytes: u64,
     perturbation: Option<Perturbation>,
     recording_stopped: Option<RecordingStopped>,
+    /// Every recording the server stopped by itself since it started, by name (shared
+    /// with the API's list of recordings).
+    stopped: StoppedRecordings,
+    /// Errors logged by Rerun's SDK: its file sink reports a failed write only there.
+    sdk_errors: re_log::Receiver<re_log::LogMsg>,
     /// When the recording's free space was last checked.
     storage_checked: Instant,
     /// Impulses queued for the next step: (the step they wait for, how many).
@@ -831,6 +847,7 @@ impl Loop {
                     self.min_free_bytes,
                 )?);
                 self.recording_stopped = None;
+                self.stopped.lock().expect("not poisoned").remove(&name);
             }
             Command::StopRecording => {
                 let Some(Recording { logger, .. }) = self.file_log.take() else {
@@ -986,41 +1003,61 @@ impl Loop {
         n
     }
 
-    /// Stop the recording if its folder runs short of space (see
-    /// [`STOP_RECORDING_FREE_SHARE`]); true if it did.
+    /// Stop the recording if its file could not be written or its folder runs short of
+    /// space (see [`STOP_RECORDING_FREE_SHARE`]); true if it did. The reason goes to
+    /// stderr, the state, the event stream, the list of recordings and the file's
+    /// properties.
     fn guard_storage(&mut self, events: &broadcast::Sender<LiveEvent>) -> bool {
         if self.file_log.is_none() || self.storage_checked.elapsed() < STORAGE_CHECK_EVERY {
             return false;
         }
         self.storage_checked = Instant::now();
-        let Some(dir) = self.file_log.as_ref().and_then(|r| r.path.parent()) else {
+        let Some(path) = self.file_log.as_ref().map(|r| r.path.clone()) else {
             return false;
         };
+        // The file sink names its file in its messages; errors about other sinks (another
+        // server's recording, the live stream) are not this recording's.
+        let shown = path.display().to_string();
+        let failed = self
+            .sdk_errors
+            .try_iter()
+            .find(|m| m.message.contains(&shown));
         let reserve = self.min_free_bytes / STOP_RECORDING_FREE_SHARE;
-        let reason = match free_bytes(dir) {
-            Ok(free) if free >= reserve => return false,
-            Ok(free) => format!(
+        let dir = path.parent().unwrap_or(std::path::Path::new("."));
+        let reason = match (failed, free_bytes(dir)) {
+            (Some(m), _) => format!("writing the file failed: {}", m.message),
+            (None, Ok(free)) if free >= reserve => return false,
+            (None, Ok(free)) => format!(
                 "the recordings folder is nearly full ({} kB free, the reserve is {} kB)",
                 free >> 10,
                 reserve >> 10
             ),
-            Err(e) => format!("the recordings folder cannot be read: {e}"),
+            (None, Err(e)) => format!("the recordings folder cannot be read: {e}"),
         };
         let Some(Recording { name, logger, .. }) = self.file_log.take() else {
             return false;
         };
-        // Flushed, then closed (footer written) when the stream drops.
-        logger.flush();
-        drop(logger);
         let stopped = RecordingStopped {
             name,
             reason,
             t: self.sim.time(),
             step: self.sim.step_count(),
         };
+        eprintln!(
+            "felis: recording `{}` stopped at t = {:.3} s: {}",
+            stopped.name, stopped.t, stopped.reason
+        );
+        logger.mark_stopped(&stopped.reason, stopped.t, stopped.step);
+        // Flushed, then closed (footer written) when the stream drops.
+        logger.flush();
+        drop(logger);
         let _ = events.send(LiveEvent::Server(ServerEvent::RecordingStopped(
             stopped.clone(),
         )));
+        self.stopped
+            .lock()
+            .expect("not poisoned")
+            .insert(stopped.name.clone(), stopped.clone());
         self.recording_stopped = Some(stopped);
         true
     }

@@ -80,6 +80,10 @@ fn check_access(bind: &str, token: Option<&str>) -> Result<()> {
 /// `felis serve`: the server, until SIGINT or SIGTERM.
 pub fn main(a: ServeArgs) -> Result<()> {
     check_access(&a.bind, a.token.as_deref())?;
+    // Rerun's SDK reports a failed write of a recording only through its log: errors go to
+    // stderr (more with RUST_LOG), and the loop reads them to stop the recording.
+    let filter = rerun::external::re_log::log_filter_from_env_or_default("error");
+    rerun::external::re_log::setup_logging_with_filter(&filter);
     let params = a.set.apply(load_params(&a.params)?)?;
     if !felis_sim::sim::psi_ok(a.psi) {
         bail!("--psi must be in [0, 1]");
