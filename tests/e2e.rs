@@ -719,6 +719,44 @@ fn streams_into_a_viewer_that_holds_the_port() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A port held by something that is not a Rerun viewer (here a plain HTTP server) is
+/// refused with an error that names it, instead of streaming into whatever listens.
+#[test]
+fn refuses_a_rerun_port_held_by_something_else() {
+    let holder = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = holder.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        use std::io::{Read, Write};
+        for mut c in holder.incoming().flatten() {
+            let mut buf = [0u8; 4096];
+            let _ = c.read(&mut buf);
+            let _ = c.write_all(b"HTTP/1.1 404 Not Found\r\ncontent-length: 0\r\n\r\n");
+        }
+    });
+    let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--viewer-port", "0"])
+        .args(["--rerun-port", &port.to_string()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("felis serve took the port and served");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "served: {said}");
+    assert!(
+        said.contains(&format!("--rerun-port {port}")) && said.contains("not a Rerun viewer"),
+        "{said}"
+    );
+}
+
 /// `--rerun-chunk-ms` sets how long the live stream gathers rows into one chunk: a client
 /// that saves the stream at rate 1 gets the 200 Hz traces in chunks of about 1 s (200 rows)
 /// with 1000 ms, where the default 50 ms gives about 10 (what a software-rendered viewer

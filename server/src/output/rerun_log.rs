@@ -611,6 +611,42 @@ fn port_free(port: u16) -> bool {
     std::net::TcpListener::bind(("127.0.0.1", port)).is_ok()
 }
 
+/// Whether a Rerun gRPC server (a viewer, `rerun --serve-grpc`, another Felis stream)
+/// listens on the loopback `port`: asked over gRPC-web (HTTP/1.1, which Rerun's server
+/// accepts for its web viewer) for its message proxy's read stream with no request, it
+/// answers with a gRPC content type; anything else (an HTTP server, a database) does not.
+fn answers_rerun_grpc(port: u16) -> bool {
+    use std::io::{Read, Write};
+    let timeout = std::time::Duration::from_secs(2);
+    let Ok(mut s) = std::net::TcpStream::connect_timeout(
+        &(std::net::Ipv4Addr::LOCALHOST, port).into(),
+        timeout,
+    ) else {
+        return false;
+    };
+    let _ = s.set_read_timeout(Some(timeout));
+    let _ = s.set_write_timeout(Some(timeout));
+    let request = format!(
+        "POST /rerun.sdk_comms.v1alpha1.MessageProxyService/ReadMessages HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\ncontent-type: application/grpc-web+proto\r\ncontent-length: 0\r\nconnection: close\r\n\r\n"
+    );
+    if s.write_all(request.as_bytes()).is_err() {
+        return false;
+    }
+    // The head is enough; the read stream may stay open.
+    let mut head = Vec::new();
+    let mut buf = [0u8; 1024];
+    while !head.windows(4).any(|w| w == b"\r\n\r\n") && head.len() < 16 << 10 {
+        match s.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => head.extend_from_slice(&buf[..n]),
+        }
+    }
+    String::from_utf8_lossy(&head).lines().any(|l| {
+        l.to_ascii_lowercase()
+            .starts_with("content-type: application/grpc")
+    })
+}
+
 /// The live stream: served on 127.0.0.1 (with the web viewer beside it), or, if a viewer
 /// already holds the port, sent into that viewer. Messages go to stderr.
 pub fn live(a: &LiveArgs) -> anyhow::Result<Option<Live>> {
@@ -627,7 +663,14 @@ pub fn live(a: &LiveArgs) -> anyhow::Result<Option<Live>> {
         },
     );
     if !port_free(a.port) {
-        // Most likely a viewer started first (`rerun` listens on 9876): stream into it.
+        // Most likely a viewer started first (`rerun` listens on 9876): stream into it, if
+        // it is one.
+        if !answers_rerun_grpc(a.port) {
+            anyhow::bail!(
+                "--rerun-port {}: the port is held by something that is not a Rerun viewer (no Rerun gRPC answer there); start the viewer there, choose another port, or give 0 for no stream",
+                a.port
+            );
+        }
         eprintln!(
             "felis: port {} is taken; streaming into the Rerun viewer there ({grpc})",
             a.port
