@@ -339,26 +339,32 @@ fn sigint_while_recording_leaves_a_valid_file() {
     signal_while_recording_leaves_a_valid_file("INT");
 }
 
-/// Schemathesis (PyPI, installed by .ci/run) against the served OpenAPI document:
-/// generated valid and invalid requests for every operation; no 5xx, every response as
-/// documented, invalid input refused, valid input accepted (with one documented
-/// exception, tests/schemathesis.toml).
-#[test]
-fn api_fuzz_conforms_to_its_openapi_document() {
-    let dir = temp_dir("fuzz");
-    let srv = Server::start(&[
+/// Schemathesis (PyPI, installed by .ci/run) against the served OpenAPI document of a
+/// server started with `args`, seeded with `seed`, sending `headers`: generated valid and
+/// invalid requests for every operation; no 5xx, every response as documented, invalid
+/// input refused, valid input accepted (with one documented exception,
+/// tests/schemathesis.toml).
+fn fuzz(args: &[&str], headers: &[String], seed: u32) {
+    let dir = temp_dir(&format!("fuzz-{seed}"));
+    let rec = dir.join("rec");
+    let mut all = vec![
         "--rerun-port",
         "0",
         "--recordings-dir",
-        dir.join("rec").to_str().unwrap(),
-    ]);
+        rec.to_str().unwrap(),
+        "--access-log",
+    ];
+    all.extend(args);
+    let log = dir.join("stderr.txt");
+    let srv = Server::start_logging(&all, &log);
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/schemathesis.toml");
     let out = Command::new("schemathesis")
         .args(["--no-color", "--config-file", config, "run"])
         .arg(format!("{}/api/openapi.json", srv.base))
         // A fixed number of cases, no time budget: the run must not depend on the load
         // (tests/schemathesis.toml).
-        .args(["--max-examples", "50", "--seed", "1"])
+        .args(["--max-examples", "50", "--seed", &seed.to_string()])
+        .args(headers.iter().flat_map(|h| ["-H", h.as_str()]))
         .current_dir(&dir)
         .output()
         .unwrap_or_else(|e| {
@@ -367,10 +373,44 @@ fn api_fuzz_conforms_to_its_openapi_document() {
             )
         });
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "schemathesis found problems:\n{text}");
+    assert!(
+        out.status.success(),
+        "schemathesis (seed {seed}) found problems:\n{text}"
+    );
     assert!(text.contains("No issues found"), "{text}");
-    // The server is still fine after the barrage.
+    // The server is still fine after the barrage, and the barrage reached the handlers:
+    // state changes were accepted (with a token, only if it was sent).
     assert_eq!(srv.get("/healthz")["ok"], true);
+    let said = std::fs::read_to_string(&log).unwrap();
+    let accepted = said
+        .lines()
+        .filter(|l| l.contains("PUT /api/psi 200") || l.contains("POST /api/perturb 200"))
+        .count();
+    assert!(
+        accepted >= 10,
+        "{accepted} state changes accepted (seed {seed})"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn api_fuzz_conforms_to_its_openapi_document() {
+    for seed in [1, 2] {
+        fuzz(&[], &[], seed);
+    }
+}
+
+/// The same with a token: every state change then passes the token check and reaches the
+/// handlers' own validation, which the tokenless runs test only where no token is needed.
+#[test]
+fn api_fuzz_with_the_token_conforms_to_its_openapi_document() {
+    for seed in [3, 4] {
+        fuzz(
+            &["--token", TOKEN],
+            &[format!("Authorization: Bearer {TOKEN}")],
+            seed,
+        );
+    }
 }
 
 /// A small tmpfs, mounted for one test and unmounted when it ends.
