@@ -1170,14 +1170,74 @@ fn the_access_log_has_a_line_per_request_and_no_query() {
     assert!(!err.contains("hidden-secret"), "{err}");
 }
 
-/// The peak resident memory of a process (kB, VmHWM of /proc/PID/status).
-fn peak_rss_kb(pid: u32) -> u64 {
+/// A process's resident memory in kB: `field` VmHWM (peak) or VmRSS (now) of
+/// /proc/PID/status.
+fn rss_kb(pid: u32, field: &str) -> u64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
     status
         .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
+        .find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap_or_else(|| panic!("no VmHWM in {status}"))
+        .unwrap_or_else(|| panic!("no {field} in {status}"))
+}
+
+fn peak_rss_kb(pid: u32) -> u64 {
+    rss_kb(pid, "VmHWM")
+}
+
+/// The soak, shortened for CI (the hour: `bash tests/soak_rerun_memory.sh 3600`, which
+/// asserts the same): a server at rate max with a stream client and a writer changing Psi
+/// and pushing once a second. Between 15 and 45 s of wall time (several hundred simulated
+/// seconds) its resident memory grows by less than 1 MB, and it steps as fast at the end as
+/// in the beginning. A gait log that kept a support sample at 100 Hz grew about 3 MB per
+/// 1,000 simulated seconds, and re-averaged it at every publication.
+#[test]
+fn memory_and_speed_stay_flat_while_the_loop_runs_on() {
+    let srv = Server::start(&["--rate", "max", "--rerun-port", "0"]);
+    let _stream = collect_events(&srv.base);
+    let pid = srv.child.id();
+    let t0 = std::time::Instant::now();
+    let at = |wall_s: u64| {
+        let mut i = 0u64;
+        while t0.elapsed() < Duration::from_secs(wall_s) {
+            let psi = if i % 2 == 0 { 0.27 } else { 0.23 };
+            srv.ok("PUT", "/api/psi", json!({"psi": psi, "ramp_s": 0.5}));
+            srv.ok(
+                "POST",
+                "/api/perturb",
+                json!({"body": "pelvis", "impulse": [0.02, 0.0]}),
+            );
+            i += 1;
+            std::thread::sleep(Duration::from_secs(1));
+        }
+        (
+            rss_kb(pid, "VmRSS"),
+            srv.get("/api/state")["t"].as_f64().unwrap(),
+        )
+    };
+    let (_, t5) = at(5);
+    let (rss15, t15) = at(15);
+    let (_, t35) = at(35);
+    let (rss45, t45) = at(45);
+    let grew_kb = rss45 as i64 - rss15 as i64;
+    eprintln!(
+        "soak: {:.0} simulated s in 40 s; RSS {rss15} -> {rss45} kB; {:.1} -> {:.1} simulated s per s",
+        t45 - t5,
+        (t15 - t5) / 10.0,
+        (t45 - t35) / 10.0
+    );
+    assert!(t45 - t15 > 100.0, "only {:.0} simulated s", t45 - t15);
+    assert!(
+        grew_kb < 1024,
+        "resident memory grew {grew_kb} kB over {:.0} simulated s",
+        t45 - t15
+    );
+    assert!(
+        (t45 - t35) > 0.7 * (t15 - t5),
+        "the loop slowed: {:.1} -> {:.1} simulated s per s",
+        (t15 - t5) / 10.0,
+        (t45 - t35) / 10.0
+    );
 }
 
 /// Twenty parallel downloads of a 50 MB recording stream from disk: each arrives whole
