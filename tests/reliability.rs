@@ -1200,7 +1200,7 @@ fn memory_and_speed_stay_flat_while_the_loop_runs_on() {
     let at = |wall_s: u64| {
         let mut i = 0u64;
         while t0.elapsed() < Duration::from_secs(wall_s) {
-            let psi = if i % 2 == 0 { 0.27 } else { 0.23 };
+            let psi = if i.is_multiple_of(2) { 0.27 } else { 0.23 };
             srv.ok("PUT", "/api/psi", json!({"psi": psi, "ramp_s": 0.5}));
             srv.ok(
                 "POST",
@@ -1238,6 +1238,34 @@ fn memory_and_speed_stay_flat_while_the_loop_runs_on() {
         (t15 - t5) / 10.0,
         (t45 - t35) / 10.0
     );
+}
+
+/// `felis bench --load --light` with thresholds, as CI runs it beside its other tests: a
+/// walk at rate 1 under 5 pollers, a writer, 3 stream clients, a recording and the Rerun
+/// stream keeps real time within 2 % and answers within 250 ms at the 99th percentile
+/// (release build, idle machine: 0.01 % and a few ms). An impossible bound fails it.
+#[test]
+fn the_server_under_a_light_load_holds_its_pacing_and_latency() {
+    let bench = |secs: &str, p99: &str| {
+        Command::new(env!("CARGO_BIN_EXE_felis"))
+            .args(["bench", "--load", "--light", "--duration", secs])
+            .args(["--max-p99-ms", p99, "--max-pacing-percent", "2"])
+            .output()
+            .unwrap()
+    };
+    let out = bench("10", "250");
+    let said = String::from_utf8_lossy(&out.stderr);
+    let figures: serde_json::Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{e}: {said}"));
+    assert!(out.status.success(), "{said}\n{figures}");
+    assert!(
+        figures["state_latency_ms"]["n"].as_u64().unwrap() > 200,
+        "{figures}"
+    );
+    let out = bench("3", "0.001");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "an impossible p99 bound passed");
+    assert!(said.contains("--max-p99-ms 0.001"), "{said}");
 }
 
 /// Twenty parallel downloads of a 50 MB recording stream from disk: each arrives whole

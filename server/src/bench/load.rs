@@ -2,7 +2,8 @@
 //! readers), a recording and the Rerun stream: pacing, latency, memory.
 
 use super::loopback::{
-    free_port, latency_json, loop_options, raw, request, rerun_stream, serve_on_loopback,
+    free_port, latency_json, loop_options, percentile, raw, request, rerun_stream,
+    serve_on_loopback,
 };
 use crate::serve::live;
 use anyhow::Result;
@@ -12,16 +13,59 @@ use std::net::SocketAddr;
 use std::os::unix::process::CommandExt;
 use std::time::{Duration, Instant};
 
-/// The server under load for `secs` wall seconds at rate 1: `POLLERS` clients each
-/// polling `/api/state` at 10 Hz; `WRITERS` clients changing Psi and pushing at 10 Hz;
-/// `STREAMS` clients on `/api/stream` (`SLOW` of them reading 1 kB a second, one never
-/// reading); a recording in progress and the live Rerun stream, with the Rerun CLI
-/// connected to it when it is on the PATH.
-pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
-    const POLLERS: usize = 50;
-    const WRITERS: usize = 4;
-    const STREAMS: usize = 10;
-    const SLOW: usize = 2;
+/// How many clients of each kind load the server.
+#[derive(Debug, Clone, Copy)]
+pub struct Shape {
+    /// Clients each polling `/api/state` at 10 Hz.
+    pub pollers: usize,
+    /// Clients alternating a Psi change and a push at 10 Hz.
+    pub writers: usize,
+    /// Clients on `/api/stream`: `slow` of them read 1 kB a second, one never reads.
+    pub streams: usize,
+    pub slow: usize,
+}
+
+impl Shape {
+    pub const FULL: Shape = Shape {
+        pollers: 50,
+        writers: 4,
+        streams: 10,
+        slow: 2,
+    };
+    /// `--light`: what CI runs beside its other tests.
+    pub const LIGHT: Shape = Shape {
+        pollers: 5,
+        writers: 1,
+        streams: 3,
+        slow: 1,
+    };
+}
+
+/// The bounds `felis bench --load` holds the server to, if given: p99 of state reads and
+/// of commands (ms), and the pacing error at rate 1 (percent, either sign).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Thresholds {
+    pub p99_ms: Option<f64>,
+    pub pacing_percent: Option<f64>,
+}
+
+/// The server under load for `secs` wall seconds at rate 1: the clients of `shape`; a
+/// recording in progress and the live Rerun stream, with the Rerun CLI connected to it
+/// when it is on the PATH. Prints the figures as JSON, then fails if one is beyond
+/// `limits`.
+pub fn load(
+    params: &ParamSet,
+    psi: f64,
+    secs: f64,
+    shape: Shape,
+    limits: Thresholds,
+) -> Result<()> {
+    let Shape {
+        pollers: n_pollers,
+        writers: n_writers,
+        streams: n_streams,
+        slow,
+    } = shape;
     let dir = std::env::temp_dir().join(format!("felis-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let rerun = rerun_stream()?;
@@ -38,9 +82,9 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
     std::thread::sleep(Duration::from_millis(1500));
     let rss0 = rss_kb();
     let deadline = Instant::now() + Duration::from_secs_f64(secs);
-    let pollers = pollers(addr, deadline, POLLERS);
-    let writers = writers(addr, deadline, WRITERS, psi);
-    let streams = stream_readers(addr, deadline, STREAMS, SLOW);
+    let pollers = pollers(addr, deadline, n_pollers);
+    let writers = writers(addr, deadline, n_writers, psi);
+    let streams = stream_readers(addr, deadline, n_streams, slow);
     let (w0, t0) = (Instant::now(), l.snapshot.borrow().state.t);
     let mut rss_max = rss0;
     while Instant::now() < deadline {
@@ -72,22 +116,53 @@ pub fn load(params: &ParamSet, psi: f64, secs: f64) -> Result<()> {
             .status();
     }
     let _ = std::fs::remove_dir_all(&dir);
-    let fast: Vec<usize> = stream_bytes[SLOW + 1..].to_vec();
+    let fast: Vec<usize> = stream_bytes[slow + 1..].to_vec();
+    let error_percent = 100.0 * (sim / wall - 1.0);
+    let (read_p99, write_p99) = (percentile_ms(&reads), percentile_ms(&writes));
     println!(
         "{}",
         serde_json::json!({
-            "bench": format!("rate 1; {POLLERS} clients polling GET /api/state at 10 Hz each and {WRITERS} clients alternating PUT /api/psi and POST /api/perturb at 10 Hz each (a new connection per request), {STREAMS} SSE clients on /api/stream ({SLOW} reading 1 kB/s, 1 never reading), a recording in progress and the live Rerun stream"),
+            "bench": format!("rate 1; {n_pollers} clients polling GET /api/state at 10 Hz each and {n_writers} clients alternating PUT /api/psi and POST /api/perturb at 10 Hz each (a new connection per request), {n_streams} SSE clients on /api/stream ({slow} reading 1 kB/s, 1 never reading), a recording in progress and the live Rerun stream"),
             "rerun_viewer_connected": viewer_connected,
             "fallen": fallen,
-            "rate1": {"wall_s": wall, "sim_s": sim, "error_percent": 100.0 * (sim / wall - 1.0)},
+            "rate1": {"wall_s": wall, "sim_s": sim, "error_percent": error_percent},
             "state_latency_ms": latency_json(reads, wall),
             "command_latency_ms": latency_json(writes, wall),
-            "stream_kb_per_s": {"fast_min": *fast.iter().min().unwrap_or(&0) as f64 / 1024.0 / wall, "slow": stream_bytes[1..=SLOW].iter().map(|b| *b as f64 / 1024.0 / wall).collect::<Vec<_>>()},
+            "stream_kb_per_s": {"fast_min": *fast.iter().min().unwrap_or(&0) as f64 / 1024.0 / wall, "slow": stream_bytes[1..=slow].iter().map(|b| *b as f64 / 1024.0 / wall).collect::<Vec<_>>()},
             "recording_mb": recording_bytes as f64 / 1e6,
             "rss_kb": {"before": rss0, "max_during": rss_max, "after": rss_kb()},
         })
     );
+    let mut beyond = Vec::new();
+    if let Some(max) = limits.p99_ms {
+        for (what, p99) in [("state reads", read_p99), ("commands", write_p99)] {
+            if p99 > max {
+                beyond.push(format!("p99 of {what} {p99:.1} ms > --max-p99-ms {max}"));
+            }
+        }
+    }
+    if let Some(max) = limits.pacing_percent {
+        if error_percent.abs() > max || fallen {
+            beyond.push(format!(
+                "pacing {error_percent:+.3} % (fallen: {fallen}) beyond --max-pacing-percent {max}"
+            ));
+        }
+    }
+    if !beyond.is_empty() {
+        anyhow::bail!("the server under load: {}", beyond.join("; "));
+    }
     Ok(())
+}
+
+/// The 99th percentile of latencies in ms (infinite with none: no request answered).
+fn percentile_ms(lat: &[f64]) -> f64 {
+    let mut v = lat.to_vec();
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::INFINITY
+    } else {
+        percentile(&v, 0.99)
+    }
 }
 
 type Client<T> = std::thread::JoinHandle<Result<T>>;

@@ -35,6 +35,18 @@ pub struct BenchArgs {
     /// connected if on the PATH): pacing, latency, memory.
     #[arg(long, conflicts_with = "live")]
     pub load: bool,
+    /// With --load: 5 pollers, 1 writer and 3 stream clients (1 slow, 1 never reading)
+    /// instead, as CI runs it beside its other tests.
+    #[arg(long, requires = "load")]
+    pub light: bool,
+    /// With --load: fail (exit status 1, after the figures) if the p99 latency of state
+    /// reads or of commands exceeds this (ms).
+    #[arg(long, requires = "load")]
+    pub max_p99_ms: Option<f64>,
+    /// With --load: fail if the pacing at rate 1 is off by more than this (percent, either
+    /// sign), or the walk fell.
+    #[arg(long, requires = "load")]
+    pub max_pacing_percent: Option<f64>,
     /// The convergence study instead: the gait figures at dt 0.25 / 0.5 / 1 ms by 1 / 2 /
     /// 4 solver substeps against a reference run (dt 0.125 ms, 8 substeps), at Psi 0.05,
     /// 0.25 and 0.45 (--duration s each, in parallel); prints JSON, or the Markdown table
@@ -95,7 +107,16 @@ pub fn main(a: BenchArgs) -> Result<()> {
         return live(&params, a.psi, a.duration);
     }
     if a.load {
-        return load(&params, a.psi, a.duration);
+        let shape = if a.light {
+            load::Shape::LIGHT
+        } else {
+            load::Shape::FULL
+        };
+        let limits = load::Thresholds {
+            p99_ms: a.max_p99_ms,
+            pacing_percent: a.max_pacing_percent,
+        };
+        return load(&params, a.psi, a.duration, shape, limits);
     }
     if a.convergence {
         let psis = [0.05, 0.25, 0.45];
