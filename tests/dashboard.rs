@@ -160,6 +160,7 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
     for col in [trunk, left, right] {
         assert!(!has(control, col), "the figure reaches 60 px above the hip");
     }
+    limbs_lie_where_the_state_puts_them(c, step, &f["legs"], [left, right], &px, &dist).await;
     for leg in ["left", "right"] {
         let l = &s["legs"][leg];
         assert_eq!(
@@ -224,6 +225,92 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
     let want = m["speed_m_s"].as_f64().unwrap();
     assert!((shown - want).abs() <= 0.0005 + 1e-9, "{summary} vs {want}");
     server.ok("POST", "/api/resume", json!({}));
+}
+
+/// Each limb segment of each leg, drawn 4 px wide, at 35, 50 and 65 % of its length: the
+/// pixel on the line is the leg's own colour, and the pixels 6 px to either side are not,
+/// so a limb drawn shifted, rotated or too long fails (a box probe cannot tell). Samples
+/// within reach of another part (the other leg, the trunk, a toe disc, the same leg
+/// folded back) are skipped; most must remain.
+async fn limbs_lie_where_the_state_puts_them(
+    c: &Client,
+    step: u64,
+    legs: &Value,
+    colours: [[u8; 3]; 2],
+    px: &dyn Fn(&Value) -> [f64; 2],
+    dist: &dyn Fn([f64; 2], [f64; 2], [f64; 2]) -> f64,
+) {
+    let pts: Vec<Vec<[f64; 2]>> = ["left", "right"]
+        .iter()
+        .map(|l| (0..4).map(|i| px(&legs[*l][i])).collect())
+        .collect();
+    let mut samples = Vec::new();
+    for (l, leg) in pts.iter().enumerate() {
+        let other = &pts[1 - l];
+        for s in 0..3 {
+            let (a, b) = (leg[s], leg[s + 1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let len = (dx * dx + dy * dy).sqrt();
+            if len < 20.0 {
+                continue;
+            }
+            let n = [-dy / len, dx / len];
+            for t in [0.35, 0.5, 0.65] {
+                let p = [a[0] + t * dx, a[1] + t * dy];
+                let clear = (0..3).all(|j| dist(p, other[j], other[j + 1]) > 12.0)
+                    && (0..3)
+                        .filter(|&j| j != s)
+                        .all(|j| dist(p, leg[j], leg[j + 1]) > 12.0)
+                    && dist(p, leg[3], leg[3]) > 16.0
+                    && dist(p, other[3], other[3]) > 16.0
+                    && dist(p, leg[0], leg[0]) > 12.0
+                    && p[1] > 24.0;
+                if clear {
+                    let side = |k: f64| [p[0] + k * n[0], p[1] + k * n[1]];
+                    samples.push((l, s, t, [p, side(6.0), side(-6.0)]));
+                }
+            }
+        }
+    }
+    assert!(
+        samples.len() >= 6,
+        "step {step}: only {} limb samples clear of other parts",
+        samples.len()
+    );
+    let points: Vec<[f64; 2]> = samples.iter().flat_map(|s| s.3).collect();
+    let got = js(
+        c,
+        &format!(
+            "const g = document.getElementById('figure').getContext('2d');
+             return {}.map(([x, y]) => Array.from(g.getImageData(Math.floor(x), Math.floor(y), 1, 1).data));",
+            json!(points)
+        ),
+    )
+    .await;
+    let near = |px: &Value, colour: [u8; 3], tol: i64| {
+        let v: Vec<i64> = px
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_i64().unwrap())
+            .collect();
+        v[3] > 0 && (0..3).all(|i| (v[i] - colour[i] as i64).abs() <= tol)
+    };
+    let legs = ["left", "right"];
+    for (k, (l, s, t, at)) in samples.iter().enumerate() {
+        let (on, sides) = (&got[3 * k], [&got[3 * k + 1], &got[3 * k + 2]]);
+        let what = format!("step {step}: {} segment {s} at {t} ({:?})", legs[*l], at[0]);
+        assert!(
+            near(on, colours[*l], 12),
+            "{what}: {on} is not the leg's colour"
+        );
+        for side in sides {
+            assert!(
+                !near(side, colours[*l], 60),
+                "{what}: the leg's colour 6 px aside ({side}): the limb is not where the state puts it"
+            );
+        }
+    }
 }
 
 /// Click the element the locator finds.
