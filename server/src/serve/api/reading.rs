@@ -1,0 +1,209 @@
+//! The routes that read: state, metrics, set, session, the event stream, info, the
+//! health probes and the limits.
+
+use super::*;
+
+#[utoipa::path(get, path = "/api/state", responses((status = 200, description = "the latest state: time, Psi, rate, pause, recording, status, the support, each leg and the stick figure", body = crate::serve::live::State)))]
+pub(super) async fn state(State(st): State<AppState>) -> Response {
+    let json = st.live.snapshot.borrow().state_json.clone();
+    (
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        json.to_string(),
+    )
+        .into_response()
+}
+
+#[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = crate::serve::live::Metrics)))]
+pub(super) async fn metrics(State(st): State<AppState>) -> Json<crate::serve::live::Metrics> {
+    Json(st.live.snapshot.borrow().metrics.clone())
+}
+
+#[utoipa::path(get, path = "/api/params", responses((status = 200, description = "the running parameter set, in the parameter file's format (sim/params/README.md)", body = Object)))]
+pub(super) async fn params(State(st): State<AppState>) -> Json<ParamSet> {
+    Json(ParamSet::clone(&st.live.snapshot.borrow().session.params))
+}
+
+#[utoipa::path(get, path = "/api/session", responses((status = 200, description = "the session since the start or the last reset as an experiment file (sim/experiments/README.md): the parameter set, the Psi it began with, and every input (Psi, first step, push) at the step it applied, as `t_s` = step x dt; `felis run --experiment` of it steps through the same states and gives the same gait figures as `GET /api/metrics` at the same step", body = Object), (status = 409, description = "not replayable: nothing has run yet, longer than an experiment may last, or too many inputs", body = ErrorBody)))]
+pub(super) async fn session(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
+    let snap = st.live.snapshot.borrow().clone();
+    let e = snap
+        .session
+        .experiment(snap.state.step)
+        .map_err(|e| ApiError::new(StatusCode::CONFLICT, e, None))?;
+    Ok(Json(e.to_json()))
+}
+
+/// Snapshots are streamed at this rate at most.
+pub(super) const STREAM_HZ: u64 = 30;
+
+/// Server-Sent Events: `snapshot` (the state, at most 30 Hz) and `event` (every gait or
+/// fall event). A slow client skips snapshots (only the latest is kept) and, past the
+/// broadcast buffer, events; it never holds up the simulation. The stream ends when the
+/// simulation loop stops (server shutdown).
+#[utoipa::path(get, path = "/api/stream", responses((status = 200, description = "`snapshot` events (the state, as `GET /api/state`, <= 30 Hz) and `event` events (touch_down, lift_off, phase, push, fall)", content_type = "text/event-stream"), (status = 401, description = "a token is configured and this request lacks it (header or `access_token`)", body = ErrorBody)))]
+pub(super) async fn stream(
+    State(st): State<AppState>,
+) -> Sse<impl tokio_stream::Stream<Item = Result<SseEvent, std::convert::Infallible>>> {
+    use tokio_stream::wrappers::{BroadcastStream, IntervalStream};
+    use tokio_stream::StreamExt;
+    let snap = st.live.snapshot.clone();
+    let ticks = IntervalStream::new(tokio::time::interval(std::time::Duration::from_millis(
+        1000 / STREAM_HZ,
+    )))
+    .map(move |_| {
+        let data = snap.borrow().state_json.clone();
+        Ok(SseEvent::default().event("snapshot").data(&*data))
+    });
+    let events = BroadcastStream::new(st.live.events.subscribe()).filter_map(|e| {
+        // Lagged: skip what was missed.
+        e.ok().map(|e| {
+            Ok(SseEvent::default()
+                .event("event")
+                .data(serde_json::to_string(&e).expect("serialises")))
+        })
+    });
+    // End once the simulation loop has stopped (its snapshot channel closed), so that a
+    // shutdown need not wait for clients that never hang up.
+    let alive = st.live.snapshot.clone();
+    Sse::new(
+        ticks
+            .merge(events)
+            .take_while(move |_| alive.has_changed().is_ok()),
+    )
+    .keep_alive(KeepAlive::default())
+}
+
+/// How to reach the server's other outputs.
+#[derive(serde::Serialize, ToSchema)]
+pub(super) struct Info {
+    /// The live Rerun stream's gRPC address (null if off).
+    rerun_url: Option<String>,
+    /// Felis streams into a viewer that already listened there instead of serving it.
+    rerun_into_viewer: bool,
+    /// The Rerun web viewer the server hosts, opened on the stream (null if none).
+    viewer_url: Option<String>,
+    /// Whether mutating requests and the stream need a bearer token.
+    token_required: bool,
+}
+
+#[utoipa::path(get, path = "/api/info", responses((status = 200, body = Info)))]
+pub(super) async fn info(State(st): State<AppState>) -> Json<Info> {
+    Json(Info {
+        rerun_url: st.rerun_url.clone(),
+        rerun_into_viewer: st.rerun_into_viewer,
+        viewer_url: st.viewer_url.clone(),
+        token_required: st.access.token.is_some(),
+    })
+}
+
+#[derive(serde::Serialize, ToSchema)]
+pub(super) struct Health {
+    ok: bool,
+    /// `stepping`, `idle` (paused or fallen), `stuck` (no progress for longer than 2 s
+    /// while it should step) or `stopped` (the loop has ended).
+    #[schema(value_type = String)]
+    simulation: &'static str,
+    /// Wall time since the loop last made progress (s).
+    since_progress_s: f64,
+}
+
+/// The loop as the probes see it.
+pub(super) fn health(st: &AppState) -> (LoopHealth, Health) {
+    let h = st.live.heartbeat.health();
+    let stopped = st.live.snapshot.has_changed().is_err();
+    let simulation = match h {
+        _ if stopped => "stopped",
+        LoopHealth::Stepping => "stepping",
+        LoopHealth::Idle => "idle",
+        LoopHealth::Stuck => "stuck",
+    };
+    let ok = !stopped && h != LoopHealth::Stuck;
+    let body = Health {
+        ok,
+        simulation,
+        since_progress_s: st.live.heartbeat.age().as_secs_f64(),
+    };
+    (if stopped { LoopHealth::Stuck } else { h }, body)
+}
+
+pub(super) fn probe_answer(ok: bool, body: Health) -> (StatusCode, Json<Health>) {
+    let status = if ok {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (status, Json(Health { ok, ..body }))
+}
+
+#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "serving, and the simulation loop alive (stepping, or paused or fallen)", body = Health), (status = 503, description = "the loop has made no progress for longer than 2 s while it should step, or has stopped", body = Health)))]
+pub(super) async fn healthz(State(st): State<AppState>) -> (StatusCode, Json<Health>) {
+    let (h, body) = health(&st);
+    probe_answer(h != LoopHealth::Stuck, body)
+}
+
+#[utoipa::path(get, path = "/readyz", responses((status = 200, description = "serving and stepping", body = Health), (status = 503, description = "not stepping: paused, fallen, stuck or stopped", body = Health)))]
+pub(super) async fn readyz(State(st): State<AppState>) -> (StatusCode, Json<Health>) {
+    let (h, body) = health(&st);
+    probe_answer(h == LoopHealth::Stepping, body)
+}
+
+#[utoipa::path(get, path = "/api/limits", responses((status = 200, description = "every numeric input bound", body = Limits)))]
+pub(super) async fn limits() -> Json<Limits> {
+    Json(live_limits())
+}
+
+/// Every numeric input bound (`GET /api/limits`).
+#[derive(serde::Serialize, ToSchema)]
+pub struct Limits {
+    /// [min, max] of Psi.
+    psi: [f64; 2],
+    /// Largest impulse component (N s).
+    impulse_n_s_max: f64,
+    /// Largest force component (N).
+    force_n_max: f64,
+    /// Longest force (s).
+    force_duration_s_max: f64,
+    /// Shortest force (s).
+    force_duration_s_min: f64,
+    /// Longest Psi ramp (s).
+    ramp_s_max: f64,
+    /// Impulses waiting for the next step at most (more: 429).
+    impulses_queued_max: usize,
+    /// Forces acting at once at most (more: 429).
+    forces_active_max: usize,
+    /// A reset's set: [min, max] of each bounded value of its `sim` section.
+    #[schema(value_type = Object)]
+    params: Value,
+    /// A reset's probe: wall time (ms) and the real-time factor it must reach.
+    reset_probe_ms: u64,
+    reset_realtime_factor_min: f64,
+    /// [min, max] of a numeric rate.
+    rate: [f64; 2],
+    /// Largest request body (bytes).
+    body_bytes_max: usize,
+    /// Connections open at once at most (more are closed at once).
+    connections_max: usize,
+    /// A connection that sends no whole request head for this long is closed (s).
+    head_timeout_s: f64,
+}
+
+/// Every bound, from the constants the server checks against.
+pub fn live_limits() -> Limits {
+    Limits {
+        psi: [*PSI_RANGE.start(), *PSI_RANGE.end()],
+        impulse_n_s_max: limits::MAX_IMPULSE,
+        force_n_max: limits::MAX_FORCE,
+        force_duration_s_max: limits::MAX_FORCE_DURATION,
+        force_duration_s_min: bounds::FORCE_DURATION_S_MIN,
+        ramp_s_max: bounds::RAMP_S_MAX,
+        impulses_queued_max: bounds::MAX_QUEUED_IMPULSES,
+        forces_active_max: bounds::MAX_ACTIVE_FORCES,
+        params: bounds::param_bounds_json(),
+        reset_probe_ms: bounds::PROBE_BUDGET.as_millis() as u64,
+        reset_realtime_factor_min: bounds::PROBE_MIN_FACTOR,
+        rate: [RATE_RANGE.0, RATE_RANGE.1],
+        body_bytes_max: MAX_BODY_BYTES,
+        connections_max: conn::connection_limit(),
+        head_timeout_s: conn::HEAD_TIMEOUT.as_secs_f64(),
+    }
+}
