@@ -94,14 +94,9 @@ pub fn main(a: SweepArgs) -> Result<()> {
     if let Some(cluster) = slurm::Slurm::of(&a.executor, std::path::Path::new("felis-slurm"))? {
         return sweep_on_cluster(&cluster, &a, &points);
     }
-    let bar = if a.lines {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new((points.len() as f64 * a.common.duration) as u64)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} simulated s ({eta} left)")
-            .expect("valid template"),
+    let bar = crate::output::simulated_seconds_bar(
+        (points.len() as f64 * a.common.duration).floor(),
+        a.lines,
     );
     let runs: Vec<Timed> = points
         .par_iter()

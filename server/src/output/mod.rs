@@ -24,6 +24,21 @@ pub fn write_whole(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Resu
     done
 }
 
+/// The progress of runs in simulated seconds, on stderr (hidden if `hidden`): one bar for
+/// every command that runs many simulations (`sweep`, `report`, `accept`).
+pub fn simulated_seconds_bar(total_s: f64, hidden: bool) -> indicatif::ProgressBar {
+    let bar = if hidden {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(total_s.ceil() as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} simulated s ({eta} left)")
+            .expect("valid template"),
+    );
+    bar
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -108,15 +108,7 @@ pub struct Run {
 /// Run protocols in parallel on all cores, with a progress bar in simulated seconds.
 pub fn run_all(jobs: &[(ParamSet, Option<f64>, Protocol)], quiet: bool) -> Result<Vec<Run>> {
     let total: f64 = jobs.iter().map(|j| j.2.duration_s).sum();
-    let bar = if quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(total.ceil() as u64)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} simulated s ({eta} left)")
-            .expect("valid template"),
-    );
+    let bar = crate::output::simulated_seconds_bar(total, quiet);
     let runs = jobs
         .par_iter()
         .map(|(params, dt, protocol)| {
