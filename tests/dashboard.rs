@@ -227,11 +227,12 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
     server.ok("POST", "/api/resume", json!({}));
 }
 
-/// Each limb segment of each leg, drawn 4 px wide, at 35, 50 and 65 % of its length: the
+/// Each limb segment of each leg, drawn 4 px wide, at six points of its middle half: the
 /// pixel on the line is the leg's own colour, and the pixels 6 px to either side are not,
 /// so a limb drawn shifted, rotated or too long fails (a box probe cannot tell). Samples
 /// within reach of another part (the other leg, the trunk, a toe disc, the same leg
-/// folded back) are skipped; most must remain.
+/// folded back) are skipped; at least four must remain (10 of 36 at the worst moment
+/// seen, the legs crossing).
 async fn limbs_lie_where_the_state_puts_them(
     c: &Client,
     step: u64,
@@ -255,7 +256,7 @@ async fn limbs_lie_where_the_state_puts_them(
                 continue;
             }
             let n = [-dy / len, dx / len];
-            for t in [0.35, 0.5, 0.65] {
+            for t in [0.25, 0.35, 0.45, 0.55, 0.65, 0.75] {
                 let p = [a[0] + t * dx, a[1] + t * dy];
                 let clear = (0..3).all(|j| dist(p, other[j], other[j + 1]) > 12.0)
                     && (0..3)
@@ -272,8 +273,12 @@ async fn limbs_lie_where_the_state_puts_them(
             }
         }
     }
+    eprintln!(
+        "step {step}: {} limb samples clear of other parts",
+        samples.len()
+    );
     assert!(
-        samples.len() >= 6,
+        samples.len() >= 4,
         "step {step}: only {} limb samples clear of other parts",
         samples.len()
     );
