@@ -199,14 +199,23 @@ impl Bounds {
                 continue;
             };
             if l.value > s.value {
-                out.push(Violation {
-                    path: format!("body.muscles.{m}.length"),
-                    value: l.value,
-                    lo: 0.0,
-                    hi: s.value,
-                    source: RangeSource::Literature,
-                    rule: format!("an optimal fibre length cannot exceed the {seg} it lies along"),
-                });
+                let path = format!("body.muscles.{m}.length");
+                let rule = format!("an optimal fibre length cannot exceed the {seg} it lies along");
+                // One row per value: outside its range too, the tighter bound and both rules.
+                match out.iter_mut().find(|v| v.path == path) {
+                    Some(v) => {
+                        v.hi = v.hi.min(s.value);
+                        v.rule = format!("{}; and {rule}", v.rule);
+                    }
+                    None => out.push(Violation {
+                        path,
+                        value: l.value,
+                        lo: 0.0,
+                        hi: s.value,
+                        source: RangeSource::Literature,
+                        rule,
+                    }),
+                }
             }
         }
         out
@@ -263,6 +272,16 @@ mod tests {
         ] {
             assert!(paths.contains(&p), "{p} not reported: {paths:?}");
         }
+        // Each value once, even where a range and the segment rule both fail it.
+        let mut once = paths.clone();
+        once.sort();
+        once.dedup();
+        assert_eq!(once.len(), paths.len(), "{paths:?}");
+        let ta = v
+            .iter()
+            .find(|v| v.path == "body.muscles.TA.length")
+            .unwrap();
+        assert!(ta.rule.contains("lies along"), "{}", ta.rule);
     }
 
     #[test]
