@@ -1243,6 +1243,19 @@ fn user_errors_are_one_line_and_negative_numbers_are_values() {
             &["run", "--params", "no-such-set", "--duration", "1"][..],
             "no-such-set",
         ),
+        // A --grid path is reported as --grid (it was a --set error).
+        (
+            &[
+                "sweep",
+                "--psi",
+                "0.1",
+                "--duration",
+                "1",
+                "--grid",
+                "body.nope=1:2:1",
+            ][..],
+            "--grid body.nope",
+        ),
     ] {
         let r = Command::new(env!("CARGO_BIN_EXE_felis"))
             .args(args)

@@ -61,10 +61,15 @@ pub fn parse_range(s: &str) -> Result<Vec<f64>> {
 /// per --grid), each checked before any run starts.
 fn grid_points(a: &SweepArgs, base: &ParamSet) -> Result<Vec<(f64, SetArgs)>> {
     let mut points = vec![a.common.set.clone()];
+    let known: std::collections::BTreeSet<String> =
+        base.leaves().into_iter().map(|(p, _)| p).collect();
     for g in &a.grid {
         let (path, range) = g
             .split_once('=')
             .ok_or_else(|| anyhow::anyhow!("--grid {g}: expected PATH=START:END:STEP"))?;
+        if !known.contains(path.trim().trim_end_matches(".value")) {
+            anyhow::bail!("--grid {path}: no such parameter (`felis params` lists them)");
+        }
         let values = parse_steps(range, &format!("--grid {path}"))?;
         points = points
             .iter()
