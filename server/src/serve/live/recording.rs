@@ -105,11 +105,14 @@ impl Loop {
     /// stderr, the state, the event stream, the list of recordings and the file's
     /// properties.
     pub(super) fn guard_storage(&mut self, events: &broadcast::Sender<LiveEvent>) -> bool {
-        if self.file_log.is_none() || self.storage_checked.elapsed() < STORAGE_CHECK_EVERY {
+        if self.storage_checked.elapsed() < STORAGE_CHECK_EVERY {
             return false;
         }
         self.storage_checked = Instant::now();
         let Some(path) = self.file_log.as_ref().map(|r| r.path.clone()) else {
+            // Nothing to stop, but the SDK's messages are drained all the same: the channel
+            // is unbounded, and a server may run for days without recording.
+            self.sdk_errors.try_iter().for_each(drop);
             return false;
         };
         // The file sink names its file in its messages; errors about other sinks (another
