@@ -301,10 +301,13 @@ async fn limbs_lie_where_the_state_puts_them(
             .collect();
         v[3] > 0 && (0..3).all(|i| (v[i] - colour[i] as i64).abs() <= tol)
     };
-    let legs = ["left", "right"];
+    let names = ["left", "right"];
     for (k, (l, s, t, at)) in samples.iter().enumerate() {
         let (on, sides) = (&got[3 * k], [&got[3 * k + 1], &got[3 * k + 2]]);
-        let what = format!("step {step}: {} segment {s} at {t} ({:?})", legs[*l], at[0]);
+        let what = format!(
+            "step {step}: {} segment {s} at {t} ({:?})",
+            names[*l], at[0]
+        );
         assert!(
             near(on, colours[*l], 12),
             "{what}: {on} is not the leg's colour"

@@ -461,6 +461,19 @@ fn collect_events(base: &str) -> std::sync::Arc<std::sync::Mutex<Vec<serde_json:
     seen
 }
 
+/// The state once the server has stopped its recording by itself (within `secs`).
+fn wait_recording_stopped(srv: &Server, secs: u64) -> serde_json::Value {
+    let deadline = std::time::Instant::now() + Duration::from_secs(secs);
+    loop {
+        let s = srv.get("/api/state");
+        if !s["recording_stopped"].is_null() {
+            return s;
+        }
+        assert!(std::time::Instant::now() < deadline, "still recording: {s}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 #[test]
 fn a_filling_disk_stops_the_recording_whole_and_the_loop_goes_on() {
     // 20 MB of disk; a recording needs 8 MB free to start and stops below 4 MB.
@@ -477,15 +490,7 @@ fn a_filling_disk_stops_the_recording_whole_and_the_loop_goes_on() {
     ]);
     let events = collect_events(&srv.base);
     srv.ok("POST", "/api/recordings", json!({"name": "fill"}));
-    let deadline = std::time::Instant::now() + Duration::from_secs(120);
-    let s = loop {
-        let s = srv.get("/api/state");
-        if !s["recording_stopped"].is_null() {
-            break s;
-        }
-        assert!(std::time::Instant::now() < deadline, "still recording: {s}");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let s = wait_recording_stopped(&srv, 120);
     let stopped = &s["recording_stopped"];
     assert_eq!(stopped["name"], "fill");
     assert!(
@@ -577,15 +582,7 @@ fn a_disk_filled_by_another_process_stops_the_recording_with_its_write_error() {
         let block = vec![0u8; 1 << 16];
         while filler.write_all(&block).is_ok() {}
     }
-    let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    let s = loop {
-        let s = srv.get("/api/state");
-        if !s["recording_stopped"].is_null() {
-            break s;
-        }
-        assert!(std::time::Instant::now() < deadline, "still recording: {s}");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let s = wait_recording_stopped(&srv, 60);
     let reason = s["recording_stopped"]["reason"]
         .as_str()
         .unwrap()

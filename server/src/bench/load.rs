@@ -2,8 +2,7 @@
 //! readers), a recording and the Rerun stream: pacing, latency, memory.
 
 use super::loopback::{
-    free_port, latency_json, loop_options, percentile, raw, request, rerun_stream,
-    serve_on_loopback,
+    free_port, latency_json, loop_options, raw, request, rerun_stream, serve_on_loopback,
 };
 use crate::serve::live;
 use anyhow::Result;
@@ -118,7 +117,9 @@ pub fn load(
     let _ = std::fs::remove_dir_all(&dir);
     let fast: Vec<usize> = stream_bytes[slow + 1..].to_vec();
     let error_percent = 100.0 * (sim / wall - 1.0);
-    let (read_p99, write_p99) = (percentile_ms(&reads), percentile_ms(&writes));
+    let (state_latency, command_latency) = (latency_json(reads, wall), latency_json(writes, wall));
+    let p99 = |l: &serde_json::Value| l["p99"].as_f64().expect("a p99");
+    let (read_p99, write_p99) = (p99(&state_latency), p99(&command_latency));
     println!(
         "{}",
         serde_json::json!({
@@ -126,8 +127,8 @@ pub fn load(
             "rerun_viewer_connected": viewer_connected,
             "fallen": fallen,
             "rate1": {"wall_s": wall, "sim_s": sim, "error_percent": error_percent},
-            "state_latency_ms": latency_json(reads, wall),
-            "command_latency_ms": latency_json(writes, wall),
+            "state_latency_ms": state_latency,
+            "command_latency_ms": command_latency,
             "stream_kb_per_s": {"fast_min": *fast.iter().min().unwrap_or(&0) as f64 / 1024.0 / wall, "slow": stream_bytes[1..=slow].iter().map(|b| *b as f64 / 1024.0 / wall).collect::<Vec<_>>()},
             "recording_mb": recording_bytes as f64 / 1e6,
             "rss_kb": {"before": rss0, "max_during": rss_max, "after": rss_kb()},
@@ -152,17 +153,6 @@ pub fn load(
         anyhow::bail!("the server under load: {}", beyond.join("; "));
     }
     Ok(())
-}
-
-/// The 99th percentile of latencies in ms (infinite with none: no request answered).
-fn percentile_ms(lat: &[f64]) -> f64 {
-    let mut v = lat.to_vec();
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        f64::INFINITY
-    } else {
-        percentile(&v, 0.99)
-    }
 }
 
 type Client<T> = std::thread::JoinHandle<Result<T>>;

@@ -65,7 +65,7 @@ pub(super) fn serve_on_loopback(
     )
 }
 
-pub(super) fn percentile(sorted: &[f64], q: f64) -> f64 {
+fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
