@@ -1185,14 +1185,27 @@ fn peak_rss_kb(pid: u32) -> u64 {
 /// The soak, shortened for CI (the hour: `bash tests/soak_rerun_memory.sh 3600`, which
 /// asserts the same): a server at rate max with a stream client and a writer changing Psi
 /// and pushing once a second. Between 15 and 45 s of wall time (several hundred simulated
-/// seconds) its resident memory grows by less than 1 MB, and it steps as fast at the end as
-/// in the beginning. A gait log that kept a support sample at 100 Hz grew about 3 MB per
+/// seconds) its resident memory grows by less than 1 MB, and a simulated second costs as
+/// little CPU time at the end as in the beginning (at most 1/0.7 as much). A gait log that kept a support sample at 100 Hz grew about 3 MB per
 /// 1,000 simulated seconds, and re-averaged it at every publication.
 #[test]
 fn memory_and_speed_stay_flat_while_the_loop_runs_on() {
     let srv = Server::start(&["--rate", "max", "--rerun-port", "0"]);
     let _stream = collect_events(&srv.base);
     let pid = srv.child.id();
+    // The server's CPU time (user + system, in clock ticks): per simulated second it does
+    // not depend on what else the machine runs, as its wall-clock speed does beside the
+    // other tests of this binary.
+    let cpu_ticks = || {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+        let after_name = &stat[stat.rfind(')').unwrap() + 2..];
+        let f: Vec<f64> = after_name
+            .split(' ')
+            .map(|x| x.parse().unwrap_or(0.0))
+            .collect();
+        // Fields 14 and 15 of proc(5), counted from the state (field 3).
+        f[11] + f[12]
+    };
     let t0 = std::time::Instant::now();
     let at = |wall_s: u64| {
         let mut i = 0u64;
@@ -1210,18 +1223,19 @@ fn memory_and_speed_stay_flat_while_the_loop_runs_on() {
         (
             rss_kb(pid, "VmRSS"),
             srv.get("/api/state")["t"].as_f64().unwrap(),
+            cpu_ticks(),
         )
     };
-    let (_, t5) = at(5);
-    let (rss15, t15) = at(15);
-    let (_, t35) = at(35);
-    let (rss45, t45) = at(45);
+    let (_, t5, c5) = at(5);
+    let (rss15, t15, c15) = at(15);
+    let (_, t35, c35) = at(35);
+    let (rss45, t45, c45) = at(45);
     let grew_kb = rss45 as i64 - rss15 as i64;
+    // CPU ticks per simulated second, at the start and at the end.
+    let (cost0, cost1) = ((c15 - c5) / (t15 - t5), (c45 - c35) / (t45 - t35));
     eprintln!(
-        "soak: {:.0} simulated s in 40 s; RSS {rss15} -> {rss45} kB; {:.1} -> {:.1} simulated s per s",
-        t45 - t5,
-        (t15 - t5) / 10.0,
-        (t45 - t35) / 10.0
+        "soak: {:.0} simulated s in 40 s; RSS {rss15} -> {rss45} kB; {cost0:.2} -> {cost1:.2} CPU ticks per simulated s",
+        t45 - t5
     );
     assert!(t45 - t15 > 100.0, "only {:.0} simulated s", t45 - t15);
     assert!(
@@ -1229,11 +1243,10 @@ fn memory_and_speed_stay_flat_while_the_loop_runs_on() {
         "resident memory grew {grew_kb} kB over {:.0} simulated s",
         t45 - t15
     );
+    // The same bound as a speed 0.7 as fast: a simulated second costs at most 1/0.7 more.
     assert!(
-        (t45 - t35) > 0.7 * (t15 - t5),
-        "the loop slowed: {:.1} -> {:.1} simulated s per s",
-        (t15 - t5) / 10.0,
-        (t45 - t35) / 10.0
+        cost1 * 0.7 < cost0,
+        "the loop slowed: {cost0:.2} -> {cost1:.2} CPU ticks per simulated s"
     );
 }
 
