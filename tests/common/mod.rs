@@ -213,3 +213,39 @@ pub fn tiny_space(dir: &std::path::Path) -> std::path::PathBuf {
     .unwrap();
     space
 }
+
+/// The event stream's `event` lines, read on a thread into a shared list.
+pub fn collect_events(base: &str) -> std::sync::Arc<std::sync::Mutex<Vec<serde_json::Value>>> {
+    use std::io::BufRead;
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let resp = ureq::get(&format!("{base}/api/stream")).call().unwrap();
+    let into = seen.clone();
+    std::thread::spawn(move || {
+        let mut event = false;
+        for line in std::io::BufReader::new(resp.into_reader()).lines() {
+            let Ok(line) = line else { return };
+            if let Some(data) = line.strip_prefix("data: ").filter(|_| event) {
+                if let Ok(v) = serde_json::from_str(data) {
+                    into.lock().unwrap().push(v);
+                }
+            }
+            event = line == "event: event" || (event && !line.is_empty());
+        }
+    });
+    seen
+}
+
+/// A resident-memory field of `/proc/<pid>/status` (kB).
+pub fn rss_kb(pid: u32, field: &str) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or_else(|| panic!("no {field} in {status}"))
+}
+
+/// The peak resident memory (kB).
+pub fn peak_rss_kb(pid: u32) -> u64 {
+    rss_kb(pid, "VmHWM")
+}
