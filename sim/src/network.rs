@@ -1,5 +1,7 @@
 //! A neural network as data: named neurons of the kinds in [`crate::neuron`] and weighted
-//! synapses between them, stepped by one loop. The leg controller is built on this.
+//! synapses between them. The leg controller is built on this. It is stepped from flat
+//! arrays compiled from the wiring (the `Plan`): no allocation, lookup or dispatch on a
+//! neuron's kind in the step.
 //!
 //! Update rule per step: dynamic neurons (interneurons, sensory neurons) integrate the
 //! outputs of the previous step (synchronous update); then the instantaneous neurons (IM,
@@ -72,21 +74,6 @@ pub enum Kind {
     },
 }
 
-impl Kind {
-    fn is_dynamic(&self) -> bool {
-        matches!(self, Kind::Inter(_) | Kind::Sensory(..))
-    }
-    /// Evaluation order of the instantaneous kinds: IM before VG before MN.
-    fn rank(&self) -> u8 {
-        match self {
-            Kind::Instant { .. } => 0,
-            Kind::VariableGain => 1,
-            Kind::Motor { .. } => 2,
-            _ => 3,
-        }
-    }
-}
-
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Synapse {
     pub from: usize,
@@ -95,16 +82,112 @@ pub struct Synapse {
     pub ch2: bool,
 }
 
+/// The most neurons a network holds. Neuron ids in the step are `u8` and the outputs and
+/// states fixed-size arrays of this length, so the step's loads need no bounds checks.
+pub const MAX_NEURONS: usize = 256;
+
+type Id = u8;
+
+/// One synapse as the step reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Input {
+    from: Id,
+    weight: f64,
+}
+
+/// A neuron's inputs of one sign or channel: `start..end` in [`Plan::inputs`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Span(u32, u32);
+
+/// The network compiled for stepping (rebuilt on every change of its wiring): each kind's
+/// neurons in one flat list, their synapses back to back in one array, split by sign or
+/// channel at build time, in their order of connection. Every sum adds the same terms in
+/// the same order as one loop over a neuron's synapses would: the step is bit-identical
+/// to that reading of the update rule (test `the_compiled_step_equals_the_update_rule`).
+#[derive(Debug, Clone, PartialEq, Default)]
+struct Plan {
+    inputs: Vec<Input>,
+    /// Excitatory and inhibitory inputs.
+    inter: Vec<(Id, Interneuron, Span, Span)>,
+    /// Inhibitory inputs (a sensory neuron's drive is its signal).
+    sensory: Vec<(Id, Sensory, Signal, Span)>,
+    /// IM, then VG, then MN: the instantaneous kinds in dependency order.
+    linear: Vec<(Id, f64, f64, Span, Span)>,
+    gain: Vec<(Id, Span, Span)>,
+    motor: Vec<(Id, Option<f64>, Span)>,
+}
+
+impl Plan {
+    fn new(kinds: &[Kind], synapses: &[Vec<Synapse>]) -> Self {
+        let mut plan = Plan::default();
+        for (i, (kind, syn)) in kinds.iter().zip(synapses).enumerate() {
+            let id = i as Id;
+            let mut span = |keep: &dyn Fn(&Synapse) -> bool| {
+                let start = plan.inputs.len() as u32;
+                plan.inputs
+                    .extend(syn.iter().filter(|s| keep(s)).map(|s| Input {
+                        from: s.from as Id,
+                        weight: s.weight,
+                    }));
+                Span(start, plan.inputs.len() as u32)
+            };
+            let exc = |s: &Synapse| s.weight >= 0.0;
+            // (JSON carries no NaN: every weight is one or the other.)
+            let inh = |s: &Synapse| s.weight < 0.0;
+            match *kind {
+                Kind::Source => {}
+                Kind::Inter(n) => {
+                    let e = span(&exc);
+                    plan.inter.push((id, n, e, span(&inh)));
+                }
+                Kind::Sensory(n, sig) => plan.sensory.push((id, n, sig, span(&inh))),
+                Kind::Instant { gamma, theta } => {
+                    let e = span(&exc);
+                    plan.linear.push((id, gamma, theta, e, span(&inh)));
+                }
+                Kind::VariableGain => {
+                    let c1 = span(&|s| !s.ch2);
+                    plan.gain.push((id, c1, span(&|s| s.ch2)));
+                }
+                Kind::Motor { clip } => plan.motor.push((id, clip, span(&|_| true))),
+            }
+        }
+        plan
+    }
+
+    fn of(&self, span: Span) -> &[Input] {
+        &self.inputs[span.0 as usize..span.1 as usize]
+    }
+}
+
+/// The sum of a span's weighted outputs: `+=` for an excitatory one, `-=` (the magnitude)
+/// for an inhibitory one, from 0 in connection order.
+fn add_up(inputs: &[Input], out: &[f64; MAX_NEURONS]) -> f64 {
+    let mut sum = 0.0;
+    for s in inputs {
+        sum += out[s.from as usize] * s.weight;
+    }
+    sum
+}
+
+fn magnitude(inputs: &[Input], out: &[f64; MAX_NEURONS]) -> f64 {
+    let mut sum = 0.0;
+    for s in inputs {
+        sum -= out[s.from as usize] * s.weight;
+    }
+    sum
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Network {
     names: Vec<String>,
     kinds: Vec<Kind>,
     inputs: Vec<Vec<Synapse>>,
-    state: Vec<State>,
-    out: Vec<f64>,
-    next: Vec<f64>,
-    dynamic: Vec<usize>,
-    instant: Vec<usize>,
+    plan: Plan,
+    state: Box<[State; MAX_NEURONS]>,
+    out: Box<[f64; MAX_NEURONS]>,
+    /// The outputs of the previous step, which the dynamic neurons read.
+    prev: Box<[f64; MAX_NEURONS]>,
 }
 
 impl Default for Network {
@@ -119,39 +202,35 @@ impl Network {
             names: Vec::new(),
             kinds: Vec::new(),
             inputs: Vec::new(),
-            state: Vec::new(),
-            out: Vec::new(),
-            next: Vec::new(),
-            dynamic: Vec::new(),
-            instant: Vec::new(),
+            plan: Plan::default(),
+            state: Box::new([State::default(); MAX_NEURONS]),
+            out: Box::new([0.0; MAX_NEURONS]),
+            prev: Box::new([0.0; MAX_NEURONS]),
         }
     }
 
-    /// Add a neuron; names must be unique.
+    /// Add a neuron; names must be unique, at most [`MAX_NEURONS`].
     pub fn add(&mut self, name: impl Into<String>, kind: Kind) -> Result<usize, String> {
         let name = name.into();
         if self.index(&name).is_some() {
             return Err(format!("duplicate neuron `{name}`"));
         }
-        let i = self.names.len();
+        if self.names.len() == MAX_NEURONS {
+            return Err(format!(
+                "`{name}`: a network holds at most {MAX_NEURONS} neurons"
+            ));
+        }
         self.names.push(name);
         self.kinds.push(kind);
         self.inputs.push(Vec::new());
-        self.state.push(State::default());
-        self.out.push(0.0);
-        self.next.push(0.0);
-        if kind.is_dynamic() {
-            self.dynamic.push(i);
-        } else if kind.rank() < 3 {
-            self.instant.push(i);
-            let kinds = &self.kinds;
-            self.instant.sort_by_key(|&j| (kinds[j].rank(), j));
-        }
-        Ok(i)
+        self.plan = Plan::new(&self.kinds, &self.inputs);
+        Ok(self.names.len() - 1)
     }
 
     pub fn connect(&mut self, from: usize, to: usize, weight: f64, ch2: bool) {
+        assert!(from < self.names.len(), "no neuron {from}");
         self.inputs[to].push(Synapse { from, weight, ch2 });
+        self.plan = Plan::new(&self.kinds, &self.inputs);
     }
 
     /// Connect by name; an unknown name is an error naming it.
@@ -181,7 +260,7 @@ impl Network {
     }
 
     pub fn outputs(&self) -> &[f64] {
-        &self.out
+        &self.out[..self.names.len()]
     }
 
     pub fn output(&self, i: usize) -> f64 {
@@ -214,65 +293,35 @@ impl Network {
         self.out[i] = value;
     }
 
-    fn sums(&self, i: usize) -> (f64, f64) {
-        let (mut exc, mut inh) = (0.0, 0.0);
-        for s in &self.inputs[i] {
-            let x = self.out[s.from] * s.weight;
-            if s.weight >= 0.0 {
-                exc += x;
-            } else {
-                inh -= x;
-            }
-        }
-        (exc, inh)
-    }
-
     /// One step with the given sensor readings.
     pub fn step(&mut self, sensors: &Sensors) {
-        for k in 0..self.dynamic.len() {
-            let i = self.dynamic[k];
-            let (exc, inh) = self.sums(i);
-            let st = &mut self.state[i];
-            self.next[i] = match &self.kinds[i] {
-                Kind::Inter(n) => n.step(st, exc, inh),
-                Kind::Sensory(n, sig) => {
-                    let (s, ds) = sensors.read(*sig);
-                    n.step(st, s, ds, inh)
-                }
-                _ => unreachable!("only dynamic kinds are listed"),
-            };
+        let n = self.names.len();
+        self.prev[..n].copy_from_slice(&self.out[..n]);
+        let (plan, prev, out, state) = (&self.plan, &*self.prev, &mut *self.out, &mut self.state);
+        for &(i, ref neuron, exc, inh) in &plan.inter {
+            let (exc, inh) = (add_up(plan.of(exc), prev), magnitude(plan.of(inh), prev));
+            out[i as usize] = neuron.step(&mut state[i as usize], exc, inh);
         }
-        for &i in &self.dynamic {
-            self.out[i] = self.next[i];
+        for &(i, ref neuron, signal, inh) in &plan.sensory {
+            let (s, ds) = sensors.read(signal);
+            let inh = magnitude(plan.of(inh), prev);
+            out[i as usize] = neuron.step(&mut state[i as usize], s, ds, inh);
         }
-        for k in 0..self.instant.len() {
-            let i = self.instant[k];
-            self.out[i] = match self.kinds[i] {
-                Kind::Instant { gamma, theta } => {
-                    let (exc, inh) = self.sums(i);
-                    neuron::instant_linear(exc, inh, gamma, theta)
-                }
-                Kind::VariableGain => {
-                    let (mut c1, mut c2) = (0.0, 0.0);
-                    for s in &self.inputs[i] {
-                        let x = self.out[s.from] * s.weight;
-                        if s.ch2 {
-                            c2 += x
-                        } else {
-                            c1 += x
-                        }
-                    }
-                    neuron::variable_gain(c1, c2)
-                }
-                Kind::Motor { clip } => {
-                    let sum: f64 = self.inputs[i]
-                        .iter()
-                        .map(|s| self.out[s.from] * s.weight)
-                        .sum();
-                    neuron::motor(sum, clip)
-                }
-                _ => unreachable!("only instantaneous kinds are listed"),
-            };
+        for &(i, gamma, theta, exc, inh) in &plan.linear {
+            let (exc, inh) = (add_up(plan.of(exc), out), magnitude(plan.of(inh), out));
+            out[i as usize] = neuron::instant_linear(exc, inh, gamma, theta);
+        }
+        for &(i, c1, c2) in &plan.gain {
+            let (c1, c2) = (add_up(plan.of(c1), out), add_up(plan.of(c2), out));
+            out[i as usize] = neuron::variable_gain(c1, c2);
+        }
+        for &(i, clip, all) in &plan.motor {
+            let sum: f64 = plan
+                .of(all)
+                .iter()
+                .map(|s| out[s.from as usize] * s.weight)
+                .sum();
+            out[i as usize] = neuron::motor(sum, clip);
         }
     }
 }

@@ -1,5 +1,5 @@
 //! The leg controller alone, under synthetic sensory input (no body).
-use felis_sim::network::Sensors;
+use felis_sim::network::{Kind, Network, Sensors};
 use felis_sim::{LegController, Muscle, ParamSet, Phase};
 
 const DT: f64 = 0.0005;
@@ -201,4 +201,140 @@ fn neuron_names_are_stable() {
             .count(),
         14
     );
+}
+
+/// The update rule of `felis_sim::network` read as plainly as it is written: dynamic
+/// neurons on the previous outputs, then IM, VG and MN in that order, each summing its
+/// synapses in one loop in connection order. The compiled step must equal it bit for bit.
+struct Reference {
+    state: Vec<felis_sim::neuron::State>,
+    out: Vec<f64>,
+}
+
+impl Reference {
+    fn step(&mut self, net: &Network, sensors: &Sensors) {
+        let sums = |out: &[f64], i: usize| {
+            let (mut exc, mut inh) = (0.0, 0.0);
+            for s in net.inputs(i) {
+                let x = out[s.from] * s.weight;
+                if s.weight >= 0.0 {
+                    exc += x;
+                } else {
+                    inh -= x;
+                }
+            }
+            (exc, inh)
+        };
+        let prev = self.out.clone();
+        for i in 0..prev.len() {
+            let (exc, inh) = sums(&prev, i);
+            self.out[i] = match net.kind(i) {
+                Kind::Inter(n) => n.step(&mut self.state[i], exc, inh),
+                Kind::Sensory(n, sig) => {
+                    let (s, ds) = sensors.read(sig);
+                    n.step(&mut self.state[i], s, ds, inh)
+                }
+                _ => continue,
+            };
+        }
+        for rank in 0..3 {
+            for i in 0..prev.len() {
+                self.out[i] = match (rank, net.kind(i)) {
+                    (0, Kind::Instant { gamma, theta }) => {
+                        let (exc, inh) = sums(&self.out, i);
+                        felis_sim::neuron::instant_linear(exc, inh, gamma, theta)
+                    }
+                    (1, Kind::VariableGain) => {
+                        let (mut c1, mut c2) = (0.0, 0.0);
+                        for s in net.inputs(i) {
+                            let x = self.out[s.from] * s.weight;
+                            if s.ch2 {
+                                c2 += x
+                            } else {
+                                c1 += x
+                            }
+                        }
+                        c1 * c2
+                    }
+                    (2, Kind::Motor { clip }) => {
+                        let sum: f64 = net
+                            .inputs(i)
+                            .iter()
+                            .map(|s| self.out[s.from] * s.weight)
+                            .sum();
+                        felis_sim::neuron::motor(sum, clip)
+                    }
+                    _ => continue,
+                };
+            }
+        }
+    }
+}
+
+/// Both shipped controller sets, 40,000 steps of drifting synthetic sensors, Psi and the
+/// stimulus: every output and state of the compiled network equals the reference's, bit for
+/// bit, at every step (the step is a faster reading of the same rule, not a new rule).
+#[test]
+fn the_compiled_step_equals_the_update_rule() {
+    for set in ["physio-p10", "spec"] {
+        let p = ParamSet::named(set).unwrap();
+        let mut lc = LegController::new(&p.controller, DT).unwrap();
+        lc.start_in(Phase::E);
+        let mut net = lc.network().clone();
+        let n = net.names().len();
+        let mut reference = Reference {
+            state: (0..n).map(|i| net.state(i)).collect(),
+            out: net.outputs().to_vec(),
+        };
+        let (ti, psi, stim) = (
+            net.index("TI").unwrap(),
+            net.index("psi").unwrap(),
+            net.index("stim").unwrap(),
+        );
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut noise = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut s = Sensors::default();
+        for k in 0..40_000 {
+            for m in 0..7 {
+                let x = s.x[m];
+                s.x[m] = (x + 0.02 * (noise() - 0.5)).clamp(0.3, 1.6);
+                s.v[m] = (s.x[m] - x) / DT;
+                s.f[m] = 60.0 * noise() * noise();
+            }
+            if k % 700 == 0 {
+                s.contact = !s.contact;
+            }
+            let drive = [
+                (ti, 1.0),
+                (psi, 0.5 * noise()),
+                (stim, f64::from(k % 5000 < 100)),
+            ];
+            for (i, v) in drive {
+                net.set_source(i, v);
+                reference.out[i] = v;
+            }
+            net.step(&s);
+            reference.step(&net, &s);
+            for i in 0..n {
+                let (a, b) = (net.outputs()[i], reference.out[i]);
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "{set}: step {k}, {}: {a} vs {b}",
+                    net.names()[i]
+                );
+                assert_eq!(
+                    net.state(i),
+                    reference.state[i],
+                    "{set}: step {k}, {}",
+                    net.names()[i]
+                );
+            }
+        }
+    }
 }
