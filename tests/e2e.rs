@@ -504,6 +504,8 @@ fn tune_resumes_to_the_same_set_and_the_set_runs() {
         "0.2",
         "--duration",
         "0.5",
+        "--warmup",
+        "0",
         "--json",
     ]);
     assert_eq!(run["params"], "t");
@@ -1239,6 +1241,11 @@ fn a_grid_sweep_runs_every_point_and_equals_single_runs() {
 fn user_errors_are_one_line_and_negative_numbers_are_values() {
     for (args, named) in [
         (&["run", "--psi", "-0.1", "--duration", "1"][..], "--psi"),
+        // A warm-up at or past the duration leaves nothing to measure.
+        (
+            &["run", "--warmup", "5", "--duration", "5"][..],
+            "--warmup 5 s",
+        ),
         (
             &["run", "--params", "no-such-set", "--duration", "1"][..],
             "no-such-set",

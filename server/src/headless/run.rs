@@ -157,6 +157,7 @@ pub fn main(cmd: RunCmd) -> Result<()> {
     }
     let p = run_protocol(&a)?;
     let params = a.common.set.apply(load_params(&a.common.params)?)?;
+    let p = measurable(p)?;
     let (_, t) = timed_run(params, &a.common.set.set, a.common.dt, &p, |_, _| {})?;
     print_run(t, a.common.json)
 }
@@ -186,6 +187,20 @@ pub fn protocol(common: &Common, schedule: Vec<(f64, f64)>, ramp_s: f64) -> Resu
         };
         anyhow::anyhow!("{option}: {}", e.message)
     })?;
+    Ok(p)
+}
+
+/// A protocol whose figures `felis run` can measure: its warm-up ends before its duration
+/// (the figures are means over the steps after the warm-up). A run that writes tables, and
+/// `felis record`, take any: a trace of the first second is a trace.
+pub fn measurable(p: Protocol) -> Result<Protocol> {
+    if p.warmup_s >= p.duration_s {
+        bail!(
+            "--warmup {} s is at or past --duration {} s: the run would have no steps to measure (shorten --warmup; a --trace or felis record takes any duration)",
+            p.warmup_s,
+            p.duration_s
+        );
+    }
     Ok(p)
 }
 

@@ -1,7 +1,7 @@
 //! `felis sweep`: one run per point of a grid over Psi and any parameters, in parallel on
 //! this machine's cores or as a job array on a Slurm cluster.
 
-use super::run::{print_runs, protocol, timed_run, Common, Timed};
+use super::run::{measurable, print_runs, protocol, timed_run, Common, Timed};
 use crate::catalog::{load_params, SetArgs};
 use crate::tuning::slurm;
 use anyhow::{bail, Context, Result};
@@ -96,6 +96,8 @@ fn grid_points(a: &SweepArgs, base: &ParamSet) -> Result<Vec<(f64, SetArgs)>> {
 pub fn main(a: SweepArgs) -> Result<()> {
     let base = load_params(&a.common.params)?;
     let points = grid_points(&a, &base)?;
+    // Up front, on either executor: the options make a protocol with steps to measure.
+    measurable(protocol(&a.common, vec![(0.0, 0.0)], 0.0)?)?;
     if let Some(cluster) = slurm::Slurm::of(&a.executor, std::path::Path::new("felis-slurm"))? {
         return sweep_on_cluster(&cluster, &a, &points);
     }
