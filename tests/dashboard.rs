@@ -195,7 +195,8 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
     .await;
     for leg in ["left", "right"] {
         let sum = &m["legs"][leg];
-        assert!(sum["steps"].as_u64().unwrap() > 0, "{m}");
+        // Two steps at least: a spread to show.
+        assert!(sum["steps"].as_u64().unwrap() > 1, "{m}");
         let row = text(c, &format!("#m-{leg}")).await;
         let cells: Vec<&str> = row.split_whitespace().collect();
         assert_eq!(cells.len(), 8, "{row}");
@@ -208,12 +209,18 @@ async fn shows_the_servers_state(c: &Client, server: &Server) {
             ("aep_m", 100.0, 1),
             ("pep_m", 100.0, 1),
         ]) {
-            let want = sum[key].as_f64().unwrap() * factor;
-            let shown: f64 = cell.parse().unwrap();
-            assert!(
-                (shown - want).abs() <= 0.5 * 10f64.powi(-digits) + 1e-9,
-                "{leg} {key}: shown {cell}, server {want}"
-            );
+            // mean±SD: both the server's, at the table's precision.
+            let (mean, sd) = cell
+                .split_once('±')
+                .unwrap_or_else(|| panic!("{leg} {key}: no SD in {cell}"));
+            for (shown, want) in [(mean, &sum[key]), (sd, &sum["sd"][key])] {
+                let want = want.as_f64().unwrap() * factor;
+                let shown: f64 = shown.parse().unwrap();
+                assert!(
+                    (shown - want).abs() <= 0.5 * 10f64.powi(-digits) + 1e-9,
+                    "{leg} {key}: shown {cell}, server {want}"
+                );
+            }
         }
     }
     let summary = text(c, "#m-summary").await;

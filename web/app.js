@@ -226,8 +226,14 @@ async function refreshMetrics() {
     const m = await api("GET", "/api/metrics");
     for (const leg of ["left", "right"]) {
       const s = m.legs[leg];
-      const cells = [s.steps, fmt(s.stance_s), fmt(s.swing_s), fmt(s.period_s), fmt(s.duty, 2),
-        fmt(s.aep_m * 100, 1), fmt(s.pep_m * 100, 1)];
+      // Mean±SD (step to step), as gait studies give them; the SD once there are two steps.
+      const ms = (k, f, d) => {
+        const sd = s.sd ? s.sd[k] : null;
+        // The SD to two significant digits: a limit cycle's steps repeat closely.
+        return fmt(s[k] * f, d) + (sd === null || sd === undefined ? "" : `±${(sd * f).toPrecision(2)}`);
+      };
+      const cells = [s.steps, ms("stance_s", 1, 3), ms("swing_s", 1, 3), ms("period_s", 1, 3),
+        ms("duty", 1, 2), ms("aep_m", 100, 1), ms("pep_m", 100, 1)];
       const row = $(`m-${leg}`);
       row.replaceChildren(row.firstElementChild);
       for (const c of cells) {
@@ -239,7 +245,7 @@ async function refreshMetrics() {
     shownMetricsT = m.t;
     $("m-summary").textContent =
       `speed ${fmt(m.speed_m_s)} m/s · phase lag ${fmt(m.phase_lag, 2)} · ` +
-      `means over the steps after ${m.since_s} s, at t = ${m.t.toFixed(1)} s`;
+      `mean±SD over the steps after ${m.since_s} s, at t = ${m.t.toFixed(1)} s`;
   } catch (e) {
     showError(e);
   } finally {

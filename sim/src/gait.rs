@@ -32,6 +32,39 @@ pub struct StepFigures {
     pub clearance_m: f64,
 }
 
+impl StepFigures {
+    /// The figures in one order, for what is done to each alike.
+    fn to_array(self) -> [f64; 9] {
+        [
+            self.stance_s,
+            self.swing_s,
+            self.period_s,
+            self.duty,
+            self.aep_m,
+            self.pep_m,
+            self.support_length_m,
+            self.lift_delay_s,
+            self.clearance_m,
+        ]
+    }
+
+    fn from_array(a: [f64; 9]) -> Self {
+        let [stance_s, swing_s, period_s, duty, aep_m, pep_m, support_length_m, lift_delay_s, clearance_m] =
+            a;
+        StepFigures {
+            stance_s,
+            swing_s,
+            period_s,
+            duty,
+            aep_m,
+            pep_m,
+            support_length_m,
+            lift_delay_s,
+            clearance_m,
+        }
+    }
+}
+
 /// One completed step of one leg.
 #[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -57,13 +90,17 @@ struct LegTrack {
     peak_height: f64,
 }
 
-/// Means over a set of steps of one leg.
+/// Means over a set of steps of one leg, and their step-to-step spread.
 #[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct LegSummary {
     pub steps: usize,
     #[serde(flatten)]
     pub mean: StepFigures,
+    /// The sample standard deviation of each figure over the same steps (n - 1), as gait
+    /// studies report it beside the mean; null with fewer than two steps (a figure's own
+    /// null: fewer than two steps with a value).
+    pub sd: Option<StepFigures>,
 }
 
 /// The gait log of a run: both legs' steps and the support's position over time.
@@ -126,6 +163,37 @@ struct StepSums {
     /// Each figure summed; `lift_delay_s` over the steps where it is finite.
     sum: StepFigures,
     delays: usize,
+    /// Each figure's spread over its finite values, in the same order.
+    spread: [Spread; 9],
+}
+
+/// Welford's running variance: stable where a sum of squares would cancel (a stance of
+/// 0.4 s varies by milliseconds).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Spread {
+    n: usize,
+    mean: f64,
+    m2: f64,
+}
+
+impl Spread {
+    fn add(&mut self, x: f64) {
+        if x.is_finite() {
+            self.n += 1;
+            let d = x - self.mean;
+            self.mean += d / self.n as f64;
+            self.m2 += d * (x - self.mean);
+        }
+    }
+
+    /// The sample standard deviation; NaN (null in JSON) below two values.
+    fn sd(&self) -> f64 {
+        if self.n < 2 {
+            f64::NAN
+        } else {
+            (self.m2 / (self.n - 1) as f64).sqrt()
+        }
+    }
 }
 
 impl StepSums {
@@ -147,10 +215,14 @@ impl StepSums {
                 clearance_m: z,
             },
             delays: 0,
+            spread: [Spread::default(); 9],
         }
     }
 
     fn add(&mut self, f: &StepFigures) {
+        for (spread, x) in self.spread.iter_mut().zip(f.to_array()) {
+            spread.add(x);
+        }
         let s = &mut self.sum;
         self.n += 1;
         s.stance_s += f.stance_s;
@@ -190,6 +262,7 @@ impl StepSums {
                 },
                 clearance_m: s.clearance_m / k,
             },
+            sd: (n >= 2).then(|| StepFigures::from_array(self.spread.map(|s| s.sd()))),
         }
     }
 }
@@ -537,6 +610,49 @@ mod tests {
         assert_eq!(g.summary(0, 0.5, 10.0).steps, 2);
         let lag = g.phase_lag(0.0, 10.0).unwrap();
         assert!((lag - 0.5).abs() < 1e-12, "{lag}");
+    }
+
+    /// Beside each mean, the step-to-step sample SD, as a two-pass SD over the same steps
+    /// gives it; none below two steps, and none for a figure with fewer than two values.
+    #[test]
+    fn the_spread_beside_each_mean_is_the_sample_sd_of_the_steps() {
+        let mut g = Gait::default();
+        let stances = [0.60, 0.62, 0.57, 0.65, 0.61];
+        let mut t = 0.0;
+        for st in stances {
+            g.touch_down(0, t, 0.05 + 0.1 * st);
+            g.lift_off(0, t + st, -0.07);
+            t += 1.0;
+        }
+        g.touch_down(0, t, 0.05);
+        let sum = g.summary(0, 0.0, 10.0);
+        assert_eq!(sum.steps, 5);
+        let sd = sum.sd.expect("five steps");
+        let mean = stances.iter().sum::<f64>() / 5.0;
+        let want = (stances.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 4.0).sqrt();
+        assert!(
+            (sd.stance_s - want).abs() < 1e-12,
+            "{} vs {want}",
+            sd.stance_s
+        );
+        assert!((sd.aep_m - 0.1 * want).abs() < 1e-12, "{}", sd.aep_m);
+        assert!(sd.period_s.abs() < 1e-12 && sd.pep_m.abs() < 1e-12);
+        // No switch to F was logged: the lift-off delay has no value, and no spread.
+        assert!(sd.lift_delay_s.is_nan());
+        assert!(
+            g.summary(0, 3.5, 10.0).sd.is_none(),
+            "one step has no spread"
+        );
+        // The bounded log's running windows give the same spread, to the bit.
+        let mut b = Gait::bounded(4, &[0.0]);
+        let mut t = 0.0;
+        for st in stances {
+            b.touch_down(0, t, 0.05 + 0.1 * st);
+            b.lift_off(0, t + st, -0.07);
+            t += 1.0;
+        }
+        b.touch_down(0, t, 0.05);
+        assert_eq!(format!("{:?}", b.summary(0, 0.0, 10.0)), format!("{sum:?}"));
     }
 
     #[test]

@@ -42,6 +42,10 @@ pub struct Series {
     pub style: Style,
     /// Index into [`PALETTE`].
     pub color: usize,
+    /// Error bars: each point's +- half-width in y (an SD), drawn where finite; empty:
+    /// none.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub errors: Vec<f64>,
 }
 
 impl Series {
@@ -56,6 +60,7 @@ impl Series {
             points,
             style,
             color,
+            errors: Vec::new(),
         }
     }
 
@@ -65,7 +70,28 @@ impl Series {
             points,
             style,
             color,
+            errors: Vec::new(),
         }
+    }
+
+    /// With error bars, one half-width per point (NaN: none at that point).
+    pub fn with_errors(mut self, errors: Vec<f64>) -> Self {
+        debug_assert_eq!(errors.len(), self.points.len());
+        self.errors = errors;
+        self
+    }
+
+    /// The points with their error bars' ends, for the axis ranges.
+    fn extent(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        let bars = self
+            .errors
+            .iter()
+            .zip(&self.points)
+            .filter(|(e, _)| e.is_finite());
+        self.points
+            .iter()
+            .copied()
+            .chain(bars.flat_map(|(e, &(x, y))| [(x, y - e), (x, y + e)]))
     }
 }
 
@@ -117,7 +143,7 @@ impl Panel {
 
     /// The axis ranges drawn: given, or the data's (and bands') extent plus 5%.
     pub fn ranges(&self) -> ((f64, f64), (f64, f64)) {
-        let pts = self.series.iter().flat_map(|s| s.points.iter().copied());
+        let pts = self.series.iter().flat_map(Series::extent);
         let band_pts = self
             .bands
             .iter()
@@ -238,6 +264,13 @@ fn draw_panel<DB: DrawingBackend>(
             .copied()
             .filter(|(x, y)| x.is_finite() && y.is_finite());
         let line = col.stroke_width(2);
+        let bars = s.points.iter().zip(&s.errors);
+        c.draw_series(
+            bars.filter(|((x, y), e)| x.is_finite() && y.is_finite() && e.is_finite())
+                .map(|(&(x, y), e)| {
+                    ErrorBar::new_vertical(x, y - e, y, y + e, col.stroke_width(1), 8)
+                }),
+        )?;
         let drawn = match s.style {
             Style::Line => c.draw_series(LineSeries::new(pts, line))?,
             Style::Dashed => c.draw_series(DashedLineSeries::new(pts, 8, 5, line))?,

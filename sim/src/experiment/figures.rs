@@ -67,6 +67,24 @@ impl Figures {
         (self.legs.left.steps > 0 && self.legs.right.steps > 0 && v.is_finite()).then_some(v)
     }
 
+    /// The step-to-step SD of a figure over both legs: the legs' spreads pooled, each
+    /// about its own mean (the SD that goes with [`Self::mean_of_legs`]), each weighted by
+    /// its steps - 1 (for the lift-off delay, which a step may lack, an approximation).
+    /// None while a leg has no spread for it (fewer than two steps with a value).
+    pub fn pooled_sd(&self, f: impl Fn(&StepFigures) -> f64) -> Option<f64> {
+        let (mut num, mut dof) = (0.0, 0.0);
+        for leg in [&self.legs.left, &self.legs.right] {
+            let sd = f(leg.sd.as_ref()?);
+            if !sd.is_finite() {
+                return None;
+            }
+            let k = (leg.steps - 1) as f64;
+            num += k * sd * sd;
+            dof += k;
+        }
+        Some((num / dof).sqrt())
+    }
+
     /// This run's deviation from a reference run (see [`Deviation`]). A figure missing on
     /// either side (no steps, no lag) is infinitely far.
     pub fn deviation(&self, reference: &Figures) -> Deviation {
@@ -152,6 +170,7 @@ mod tests {
                 lift_delay_s: 0.01,
                 clearance_m: 0.02,
             },
+            sd: None,
         };
         Figures {
             speed_m_s: speed,
@@ -161,6 +180,23 @@ mod tests {
                 right: leg,
             },
         }
+    }
+
+    #[test]
+    fn the_legs_spreads_pool_by_their_degrees_of_freedom() {
+        let mut f = figures_of(0.5, 0.5, 0.6, 0.05, -0.07);
+        let sd = |stance_s| {
+            Some(StepFigures {
+                stance_s,
+                ..StepFigures::default()
+            })
+        };
+        (f.legs.left.steps, f.legs.left.sd) = (3, sd(0.1));
+        (f.legs.right.steps, f.legs.right.sd) = (5, sd(0.2));
+        let want = ((2.0 * 0.01 + 4.0 * 0.04) / 6.0f64).sqrt();
+        assert!((f.pooled_sd(|s| s.stance_s).unwrap() - want).abs() < 1e-15);
+        f.legs.right.sd = None;
+        assert_eq!(f.pooled_sd(|s| s.stance_s), None);
     }
 
     #[test]

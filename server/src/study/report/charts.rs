@@ -13,6 +13,14 @@ pub(super) fn both(r: &Report, f: impl Fn(&felis_sim::StepFigures) -> f64) -> f6
     r.figures.mean_of_legs(f)
 }
 
+/// The step-to-step SD of a figure in each run (both legs pooled), times `scale`; NaN
+/// (no bar) where a leg has fewer than two steps.
+fn sds(runs: &[&Report], f: fn(&felis_sim::StepFigures) -> f64, scale: f64) -> Vec<f64> {
+    runs.iter()
+        .map(|r| r.figures.pooled_sd(f).map_or(f64::NAN, |sd| scale * sd))
+        .collect()
+}
+
 /// Sweep runs that walked.
 fn walked(sweep: &[Run]) -> Vec<&Report> {
     sweep
@@ -122,39 +130,37 @@ pub fn fig12(sweep: &[Run]) -> Chart {
     let by = |x: fn(&Report) -> f64, y: fn(&felis_sim::StepFigures) -> f64| -> Vec<(f64, f64)> {
         w.iter().map(|r| (x(r), both(r, y))).collect()
     };
+    let sd = |y: fn(&felis_sim::StepFigures) -> f64| sds(&w, y, 1.0);
     let speed = |r: &Report| r.figures.speed_m_s;
     let period = |r: &Report| both(r, |f| f.period_s);
     let a = Panel::new("(a) against speed", "forward speed (m/s)", "duration (s)")
-        .with(Series::new(
-            "stance",
-            by(speed, |f| f.stance_s),
-            Style::LineMarkers,
-            0,
-        ))
-        .with(Series::new(
-            "swing",
-            by(speed, |f| f.swing_s),
-            Style::LineMarkers,
-            1,
-        ));
+        .with(
+            Series::new("stance", by(speed, |f| f.stance_s), Style::LineMarkers, 0)
+                .with_errors(sd(|f| f.stance_s)),
+        )
+        .with(
+            Series::new("swing", by(speed, |f| f.swing_s), Style::LineMarkers, 1)
+                .with_errors(sd(|f| f.swing_s)),
+        );
     let b = with_cat_fits(
         Panel::new(
             "(b) against cycle duration T, with cat data",
             "cycle duration T (s)",
             "duration (s)",
         )
-        .with(Series::new(
-            "Felis stance",
-            by(period, |f| f.stance_s),
-            Style::Markers,
-            0,
-        ))
-        .with(Series::new(
-            "Felis swing",
-            by(period, |f| f.swing_s),
-            Style::Markers,
-            1,
-        )),
+        .with(
+            Series::new(
+                "Felis stance",
+                by(period, |f| f.stance_s),
+                Style::Markers,
+                0,
+            )
+            .with_errors(sd(|f| f.stance_s)),
+        )
+        .with(
+            Series::new("Felis swing", by(period, |f| f.swing_s), Style::Markers, 1)
+                .with_errors(sd(|f| f.swing_s)),
+        ),
         &[
             ("cat stance (Halbertsma 1983)", cat::stance, 0),
             ("cat swing (Halbertsma 1983)", cat::swing, 1),
@@ -162,7 +168,7 @@ pub fn fig12(sweep: &[Run]) -> Chart {
     );
     Chart {
         title:
-            "Fig. 12: stance and swing durations (dashed: cat fit extrapolated below T = 0.57 s)"
+            "Fig. 12: stance and swing durations, mean and step-to-step SD (dashed: cat fit extrapolated below T = 0.57 s)"
                 .into(),
         rows: 1,
         cols: 2,
@@ -179,34 +185,29 @@ pub fn fig13(sweep: &[Run]) -> Chart {
     let speed = |r: &Report| r.figures.speed_m_s;
     let period = |r: &Report| both(r, |f| f.period_s);
     let duty = |r: &Report| both(r, |f| f.duty);
-    let a = Panel::new("(a) step period", "forward speed (m/s)", "period (s)").with(Series::new(
-        "Felis",
-        pts(speed, period),
-        Style::LineMarkers,
-        0,
-    ));
+    let (sd_period, sd_duty) = (sds(&w, |f| f.period_s, 1.0), sds(&w, |f| f.duty, 1.0));
+    let a = Panel::new("(a) step period", "forward speed (m/s)", "period (s)").with(
+        Series::new("Felis", pts(speed, period), Style::LineMarkers, 0).with_errors(sd_period),
+    );
     let b = Panel::new(
         "(b) duty ratio",
         "forward speed (m/s)",
         "duty ratio (stance / period)",
     )
-    .with(Series::new(
-        "Felis",
-        pts(speed, duty),
-        Style::LineMarkers,
-        2,
-    ));
+    .with(
+        Series::new("Felis", pts(speed, duty), Style::LineMarkers, 2).with_errors(sd_duty.clone()),
+    );
     let c = with_cat_fits(
         Panel::new(
             "(c) duty ratio against T, with cat data",
             "cycle duration T (s)",
             "duty ratio",
         )
-        .with(Series::new("Felis", pts(period, duty), Style::Markers, 2)),
+        .with(Series::new("Felis", pts(period, duty), Style::Markers, 2).with_errors(sd_duty)),
         &[("cat (Halbertsma 1983)", cat::duty, 7)],
     );
     Chart {
-        title: "Fig. 13: step period and duty ratio".into(),
+        title: "Fig. 13: step period and duty ratio, mean and step-to-step SD".into(),
         rows: 1,
         cols: 3,
         panels: vec![a, b, c],
@@ -221,31 +222,31 @@ pub fn fig14(sweep: &[Run]) -> Chart {
             .map(|r| (r.figures.speed_m_s, 100.0 * both(r, y)))
             .collect()
     };
-    let p = Panel::new(
-        "toe position relative to the hip",
-        "forward speed (m/s)",
-        "toe x relative to hip (cm, + rostral)",
-    )
-    .with(Series::new(
-        "AEP (touch-down)",
-        cm(|f| f.aep_m),
-        Style::LineMarkers,
-        0,
-    ))
-    .with(Series::new(
-        "PEP (lift-off)",
-        cm(|f| f.pep_m),
-        Style::LineMarkers,
-        3,
-    ))
-    .with(Series::new(
-        "support length AEP - PEP",
-        cm(|f| f.support_length_m),
-        Style::Dashed,
-        7,
-    ));
+    let p =
+        Panel::new(
+            "toe position relative to the hip",
+            "forward speed (m/s)",
+            "toe x relative to hip (cm, + rostral)",
+        )
+        .with(
+            Series::new("AEP (touch-down)", cm(|f| f.aep_m), Style::LineMarkers, 0)
+                .with_errors(sds(&w, |f| f.aep_m, 100.0)),
+        )
+        .with(
+            Series::new("PEP (lift-off)", cm(|f| f.pep_m), Style::LineMarkers, 3).with_errors(sds(
+                &w,
+                |f| f.pep_m,
+                100.0,
+            )),
+        )
+        .with(Series::new(
+            "support length AEP - PEP",
+            cm(|f| f.support_length_m),
+            Style::Dashed,
+            7,
+        ));
     Chart {
-        title: "Fig. 14: AEP and PEP against speed".into(),
+        title: "Fig. 14: AEP and PEP against speed, mean and step-to-step SD".into(),
         rows: 1,
         cols: 1,
         panels: vec![p],

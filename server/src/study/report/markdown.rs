@@ -79,33 +79,53 @@ fn md_comparison(
     let _ = writeln!(m, "\n{}", search_objectives_text());
 }
 
+/// A spread to two significant digits, in plain decimals (0.00021, 0.012, 1.3).
+fn two_digits(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    let d = (1 - x.abs().log10().floor() as i32).max(0) as usize;
+    format!("{x:.d$}")
+}
+
 /// The sweep's gait table beside the cat fits.
 fn md_sweep(m: &mut String, r: &Results) {
     let sweep = &r.sweep.1;
     let _ = writeln!(m, "## Sweep (Figs. 11-14)\n\n{}\n", r.sweep.0.description);
     let _ = writeln!(
         m,
-        "| Psi | speed (m/s) | phase lag | steps L/R | stance (s) | swing (s) | period (s) | duty | AEP (cm) | PEP (cm) | cat stance at this T (s) | cat swing (s) | fell at (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "Means over both legs' steps, +- the step-to-step SD (the legs' spreads pooled).\n\n| Psi | speed (m/s) | phase lag | steps L/R | stance (s) | swing (s) | period (s) | duty | AEP (cm) | PEP (cm) | cat stance at this T (s) | cat swing (s) | fell at (s) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for run in sweep {
         let x = &run.report;
         let g = |f: fn(&felis_sim::StepFigures) -> f64| both(x, f);
         let t = g(|s| s.period_s);
         let opt = |v: Option<f64>, d: usize| v.map_or("-".to_string(), |v| format!("{v:.d$}"));
+        // mean +- SD, the SD to two significant digits (a limit cycle's steps repeat to
+        // well below the mean's precision); the mean alone without a spread.
+        let ms = |f: fn(&felis_sim::StepFigures) -> f64, scale: f64, d: usize, sign: bool| {
+            let (v, sd) = (scale * g(f), x.figures.pooled_sd(f).map(|s| scale * s));
+            let v = if sign {
+                format!("{v:+.d$}")
+            } else {
+                format!("{v:.d$}")
+            };
+            sd.map_or(v.clone(), |sd| format!("{v} ± {}", two_digits(sd)))
+        };
         let _ = writeln!(
             m,
-            "| {:.2} | {:.3} | {} | {}/{} | {:.3} | {:.3} | {:.3} | {:.2} | {:+.1} | {:+.1} | {:.3} | {:.3} | {} |",
+            "| {:.2} | {:.3} | {} | {}/{} | {} | {} | {} | {} | {} | {} | {:.3} | {:.3} | {} |",
             x.psi,
             x.figures.speed_m_s,
             opt(x.figures.phase_lag, 2),
             x.figures.legs.left.steps,
             x.figures.legs.right.steps,
-            g(|s| s.stance_s),
-            g(|s| s.swing_s),
-            t,
-            g(|s| s.duty),
-            100.0 * g(|s| s.aep_m),
-            100.0 * g(|s| s.pep_m),
+            ms(|s| s.stance_s, 1.0, 3, false),
+            ms(|s| s.swing_s, 1.0, 3, false),
+            ms(|s| s.period_s, 1.0, 3, false),
+            ms(|s| s.duty, 1.0, 2, false),
+            ms(|s| s.aep_m, 100.0, 1, true),
+            ms(|s| s.pep_m, 100.0, 1, true),
             cat::stance(t),
             cat::swing(t),
             opt(x.fall_time_s, 1),
@@ -297,4 +317,18 @@ fn md_oscillator(m: &mut String, r: &Results, osc: &OscillatorResult) {
             "no sustained rhythm without sensory feedback."
         }
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spreads_have_two_significant_digits() {
+        assert_eq!(two_digits(0.000214), "0.00021");
+        assert_eq!(two_digits(0.0123), "0.012");
+        assert_eq!(two_digits(1.34), "1.3");
+        assert_eq!(two_digits(23.4), "23");
+        assert_eq!(two_digits(0.0), "0");
+    }
 }
