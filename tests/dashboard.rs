@@ -562,6 +562,8 @@ async fn dashboard_in_headless_chromium() {
 
     // Paused twice, a few steps apart, the page shows the server's state: the figure
     // drawn where the state puts the body, the phases, synergies and gait table equal.
+    // Past the metrics' 5 s warm-up by two steps at least, so the table has a spread.
+    server.wait_sim(8.0);
     for _ in 0..2 {
         tokio::time::sleep(Duration::from_millis(1500)).await;
         shows_the_servers_state(&c, &server).await;

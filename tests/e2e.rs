@@ -84,8 +84,9 @@ fn serve_drive_and_refuse_bad_input() {
             Some("speed"),
         ),
         ("PUT", "/api/psi", "{\"psi\": 1e400}", None),
-        ("PUT", "/api/psi", "{\"psi\": 0.3", None),
-        ("PUT", "/api/psi", "not json", None),
+        // Malformed JSON names the whole body ("$"); its message says where it broke.
+        ("PUT", "/api/psi", "{\"psi\": 0.3", Some("$")),
+        ("PUT", "/api/psi", "not json", Some("$")),
         (
             "POST",
             "/api/first-step",
@@ -156,6 +157,10 @@ fn serve_drive_and_refuse_bad_input() {
         if let Some(f) = field {
             assert_eq!(v["field"], *f, "{method} {path} {body}: {v}");
         }
+        if v["field"] == "$" {
+            let e = v["error"].as_str().unwrap();
+            assert!(e.contains("line 1 column"), "{method} {path} {body}: {v}");
+        }
     }
     // Nothing of that changed Psi, and the loop still steps.
     let s = srv.get("/api/state");
@@ -169,8 +174,38 @@ fn serve_drive_and_refuse_bad_input() {
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let paths = doc["paths"].as_object().unwrap();
     assert!(paths.len() >= 19, "{:?}", paths.keys());
+    // The bearer token is a security scheme; what needs it (state changes, the stream)
+    // lists it beside no-auth (a server without --token needs none).
+    assert_eq!(
+        doc["components"]["securitySchemes"]["bearer"]["scheme"],
+        "bearer"
+    );
+    let mut ids = std::collections::BTreeSet::new();
     for (path, ops) in paths {
         for (method, op) in ops.as_object().unwrap() {
+            // A summary, and an operationId that reads as a verb and a noun (camelCase).
+            let id = op["operationId"].as_str().unwrap();
+            assert!(
+                id.starts_with(|c: char| c.is_ascii_lowercase())
+                    && id.chars().all(|c| c.is_ascii_alphanumeric())
+                    && id.chars().any(|c| c.is_ascii_uppercase())
+                    && ids.insert(id.to_string()),
+                "{method} {path}: operationId {id}"
+            );
+            assert!(
+                op["summary"].as_str().is_some_and(|s| s.len() > 10),
+                "{method} {path}"
+            );
+            let guarded = method != "get" || path == "/api/stream";
+            assert_eq!(
+                op["security"],
+                if guarded {
+                    json!([{}, {"bearer": []}])
+                } else {
+                    Value::Null
+                },
+                "{method} {path}"
+            );
             let method = method.to_uppercase();
             if method == "POST" && path == "/api/reset" {
                 continue; // resets the run this test goes on with; driven below
@@ -283,6 +318,51 @@ fn stream_carries_snapshots_and_gait_events() {
         snapshots >= 20 && touchdowns >= 2,
         "{snapshots} snapshots, {touchdowns} touch-downs"
     );
+}
+
+/// The ids of the first `n` `event` messages of the stream (each checked to carry one),
+/// opened with `Last-Event-ID` if given.
+fn event_ids(srv: &Server, last: Option<u64>, n: usize) -> Vec<u64> {
+    let mut req = ureq::get(&format!("{}/api/stream", srv.base)).timeout(Duration::from_secs(20));
+    if let Some(k) = last {
+        req = req.set("Last-Event-ID", &k.to_string());
+    }
+    let mut reader = BufReader::new(req.call().unwrap().into_reader());
+    let (mut ids, mut kind, mut id) = (Vec::new(), String::new(), None);
+    while ids.len() < n {
+        let mut line = String::new();
+        assert!(reader.read_line(&mut line).unwrap() > 0, "the stream ended");
+        let line = line.trim_end();
+        if let Some(k) = line.strip_prefix("event: ") {
+            kind = k.to_string();
+        } else if let Some(k) = line.strip_prefix("id: ") {
+            id = Some(k.parse::<u64>().unwrap());
+        } else if line.is_empty() && !kind.is_empty() {
+            if kind == "event" {
+                ids.push(id.expect("an event without id"));
+            }
+            (kind, id) = (String::new(), None);
+        }
+    }
+    ids
+}
+
+/// Every `event` has an id, one more than the last; a client that reconnects with
+/// `Last-Event-ID` gets the events it missed while away, none twice, none lost.
+#[test]
+fn a_stream_resumes_from_last_event_id() {
+    let srv = Server::start(&["--rate", "max", "--rerun-port", "0"]);
+    let first = event_ids(&srv, None, 5);
+    assert!(first.windows(2).all(|w| w[1] == w[0] + 1), "{first:?}");
+    // Away while the walk goes on (at rate max, dozens of events).
+    srv.wait_sim(srv.get("/api/state")["t"].as_f64().unwrap() + 2.0);
+    let last = *first.last().unwrap();
+    let resumed = event_ids(&srv, Some(last), 20);
+    let want: Vec<u64> = (last + 1..last + 21).collect();
+    assert_eq!(resumed, want, "resumed after {last}");
+    // Without the header a client starts now: nothing of the past.
+    let fresh = event_ids(&srv, None, 1);
+    assert!(fresh[0] > last + 20, "{fresh:?}");
 }
 
 /// Run the Rerun CLI (installed from PyPI by .ci/run: rerun-sdk, same version as the crate).
@@ -828,8 +908,9 @@ fn a_live_session_replays_from_its_command_log() {
     srv.ok("POST", "/api/first-step", json!({"leg": "right"}));
     srv.ok("PUT", "/api/rate", json!({"rate": "max"}));
     // The evoked step and the pushes may make it fall (commands land where they land):
-    // a fall is a state that replays too.
-    srv.wait_sim_or_fall(srv.get("/api/state")["t"].as_f64().unwrap() + 2.0);
+    // a fall is a state that replays too. Past the metrics' 5 s warm-up by a few steps.
+    let t = srv.get("/api/state")["t"].as_f64().unwrap();
+    srv.wait_sim_or_fall((t + 2.0).max(8.5));
     srv.ok("POST", "/api/pause", json!({}));
     let state = srv.get("/api/state");
     let metrics = srv.get("/api/metrics");

@@ -302,7 +302,8 @@ fn the_strongest_push_gives_a_reported_fall_and_reset_walks_again() {
         assert!(finite(&s[key]), "{key}: {}", s[key]);
     }
     srv.ok("POST", "/api/reset", json!({}));
-    let s = srv.wait_sim(6.0);
+    // Past the metrics' 5 s warm-up, with steps after it.
+    let s = srv.wait_sim(9.0);
     assert_eq!(s["fallen"], false, "{s}");
     assert!(srv.speed_over(2.0) > 0.2);
     let m = srv.get("/api/metrics");

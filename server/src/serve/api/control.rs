@@ -33,7 +33,7 @@ pub(super) struct PsiNow {
     t: f64,
 }
 
-#[utoipa::path(get, path = "/api/psi", responses((status = 200, description = "the descending drive Psi now (during a ramp, the ramped value), where PUT sets it", body = PsiNow)))]
+#[utoipa::path(get, path = "/api/psi", operation_id = "getPsi", summary = "Read the descending drive Psi", responses((status = 200, description = "the descending drive Psi now (during a ramp, the ramped value), where PUT sets it", body = PsiNow)))]
 pub(super) async fn get_psi(State(st): State<AppState>) -> Json<PsiNow> {
     let snap = st.live.snapshot.borrow();
     Json(PsiNow {
@@ -42,7 +42,7 @@ pub(super) async fn get_psi(State(st): State<AppState>) -> Json<PsiNow> {
     })
 }
 
-#[utoipa::path(put, path = "/api/psi", request_body = PsiReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/psi", operation_id = "setPsi", summary = "Set the descending drive Psi, at once or as a ramp", security((), ("bearer" = [])), request_body = PsiReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn put_psi(
     State(st): State<AppState>,
     Body(r): Body<PsiReq>,
@@ -68,7 +68,7 @@ pub(super) struct LegReq {
     leg: String,
 }
 
-#[utoipa::path(post, path = "/api/first-step", request_body = LegReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/first-step", operation_id = "triggerFirstStep", summary = "Trigger a leg's first step", security((), ("bearer" = [])), request_body = LegReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn first_step(
     State(st): State<AppState>,
     Body(r): Body<LegReq>,
@@ -91,7 +91,7 @@ pub(super) struct PerturbReq {
     duration_s: Option<f64>,
 }
 
-#[utoipa::path(post, path = "/api/perturb", request_body = PerturbReq, responses((status = 200, body = Applied), (status = 429, description = "too many pushes in flight (impulses waiting for the next step, or forces acting; `GET /api/limits`); `field` names `impulse` or `force`", body = ErrorBody), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/perturb", operation_id = "perturbBody", summary = "Push a body part: an impulse or a force over time", security((), ("bearer" = [])), request_body = PerturbReq, responses((status = 200, body = Applied), (status = 429, description = "too many pushes in flight (impulses waiting for the next step, or forces acting; `GET /api/limits`); `field` names `impulse` or `force`", body = ErrorBody), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn perturb(
     State(st): State<AppState>,
     Body(r): Body<PerturbReq>,
@@ -119,7 +119,7 @@ pub(super) async fn perturb(
 #[serde(deny_unknown_fields)]
 pub(super) struct EmptyReq {}
 
-#[utoipa::path(post, path = "/api/pause", request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/pause", operation_id = "pauseSimulation", summary = "Pause the simulation", security((), ("bearer" = [])), request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn pause(
     State(st): State<AppState>,
     Body(EmptyReq {}): Body<EmptyReq>,
@@ -127,7 +127,7 @@ pub(super) async fn pause(
     send(&st, Command::Pause).await
 }
 
-#[utoipa::path(post, path = "/api/resume", request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/resume", operation_id = "resumeSimulation", summary = "Resume the simulation", security((), ("bearer" = [])), request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn resume(
     State(st): State<AppState>,
     Body(EmptyReq {}): Body<EmptyReq>,
@@ -145,7 +145,7 @@ pub(super) struct ResetReq {
     params: Option<Value>,
 }
 
-#[utoipa::path(post, path = "/api/reset", request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value, or a set the live loop cannot run (outside `GET /api/limits`' `params` bounds, or slower than real time in a 100 ms probe); `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/reset", operation_id = "resetSimulation", summary = "Reset the simulation, with the current or another parameter set", security((), ("bearer" = [])), request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value, or a set the live loop cannot run (outside `GET /api/limits`' `params` bounds, or slower than real time in a 100 ms probe); `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn reset(
     State(st): State<AppState>,
     Body(r): Body<ResetReq>,
@@ -216,7 +216,7 @@ pub(super) struct Applied {
     ok: bool,
 }
 
-#[utoipa::path(put, path = "/api/rate", request_body = RateReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+#[utoipa::path(put, path = "/api/rate", operation_id = "setRate", summary = "Set the rate: simulated seconds per wall second, or max", security((), ("bearer" = [])), request_body = RateReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn put_rate(
     State(st): State<AppState>,
     Body(r): Body<RateReq>,

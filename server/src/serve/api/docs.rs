@@ -19,9 +19,29 @@ use super::*;
         EmptyReq,
         Applied,
         ErrorBody
-    ))
+    )),
+    modifiers(&BearerToken)
 )]
 pub(super) struct ApiDoc;
+
+/// The token scheme of `--token`: the operations that change state, and the stream, list
+/// it beside an empty alternative, since a server started without a token needs none.
+struct BearerToken;
+
+impl utoipa::Modify for BearerToken {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let scheme = HttpBuilder::new()
+            .scheme(HttpAuthScheme::Bearer)
+            .description(Some(
+                "`Authorization: Bearer <token>`, needed when the server runs with --token (GET /api/info says whether it does); the stream also takes `?token=`",
+            ))
+            .build();
+        doc.components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme("bearer", SecurityScheme::Http(scheme));
+    }
+}
 
 /// The OpenAPI document: paths and responses from the handlers' annotations; the request
 /// bodies' schemas from [`request_schemas`], which state every bound exactly.

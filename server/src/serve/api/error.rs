@@ -87,9 +87,14 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Body<T> {
         let value = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
             let inner = e.into_inner();
+            let syntax = inner.is_syntax() || inner.is_eof();
+            // Malformed JSON breaks before any field is known ("?"): it names the body as
+            // a whole ("$", JSONPath's root), and its message where it broke (line and
+            // column).
             let field = Some(felis_sim::params::field_path(&path, &inner.to_string()))
-                .filter(|f| !f.is_empty());
-            let status = if inner.is_syntax() || inner.is_eof() {
+                .filter(|f| !f.is_empty() && f != "?")
+                .or_else(|| syntax.then(|| "$".to_string()));
+            let status = if syntax {
                 StatusCode::BAD_REQUEST
             } else {
                 StatusCode::UNPROCESSABLE_ENTITY

@@ -53,7 +53,7 @@ pub struct AppState {
     pub access_log: bool,
 }
 
-#[utoipa::path(get, path = "/api/openapi.json", responses((status = 200, description = "this document (OpenAPI 3.1)", body = Object)))]
+#[utoipa::path(get, path = "/api/openapi.json", operation_id = "getOpenApi", summary = "Read this OpenAPI document", responses((status = 200, description = "this document (OpenAPI 3.1)", body = Object)))]
 async fn openapi_json() -> Json<Value> {
     Json(openapi().clone())
 }

@@ -3,7 +3,7 @@
 
 use super::*;
 
-#[utoipa::path(get, path = "/api/state", responses((status = 200, description = "the latest state: time, Psi, rate, pause, recording, status, the support, each leg and the stick figure", body = crate::serve::live::State)))]
+#[utoipa::path(get, path = "/api/state", operation_id = "getState", summary = "Read the latest state", responses((status = 200, description = "the latest state: time, Psi, rate, pause, recording, status, the support, each leg and the stick figure", body = crate::serve::live::State)))]
 pub(super) async fn state(State(st): State<AppState>) -> Response {
     let json = st.live.snapshot.borrow().state_json.clone();
     (
@@ -13,17 +13,17 @@ pub(super) async fn state(State(st): State<AppState>) -> Response {
         .into_response()
 }
 
-#[utoipa::path(get, path = "/api/metrics", responses((status = 200, description = "gait figures after 2 s, and the last steps of each leg", body = crate::serve::live::Metrics)))]
+#[utoipa::path(get, path = "/api/metrics", operation_id = "getMetrics", summary = "Read the gait figures and the recent steps", responses((status = 200, description = "gait figures (means and step-to-step SD) over the steps after the 5 s warm-up of `felis run`, and the last steps of each leg", body = crate::serve::live::Metrics)))]
 pub(super) async fn metrics(State(st): State<AppState>) -> Json<crate::serve::live::Metrics> {
     Json(st.live.snapshot.borrow().metrics.clone())
 }
 
-#[utoipa::path(get, path = "/api/params", responses((status = 200, description = "the running parameter set, in the parameter file's format (sim/params/README.md)", body = Object)))]
+#[utoipa::path(get, path = "/api/params", operation_id = "getParams", summary = "Read the running parameter set", responses((status = 200, description = "the running parameter set, in the parameter file's format (sim/params/README.md)", body = Object)))]
 pub(super) async fn params(State(st): State<AppState>) -> Json<ParamSet> {
     Json(ParamSet::clone(&st.live.snapshot.borrow().session.params))
 }
 
-#[utoipa::path(get, path = "/api/session", responses((status = 200, description = "the session since the start or the last reset as an experiment file (sim/experiments/README.md): the parameter set, the Psi it began with, and every input (Psi, first step, push) at the step it applied, as `t_s` = step x dt; `felis run --experiment` of it steps through the same states and gives the same gait figures as `GET /api/metrics` at the same step", body = Object), (status = 409, description = "not replayable: nothing has run yet, longer than an experiment may last, or too many inputs", body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/session", operation_id = "getSession", summary = "Read the session as a replayable protocol", responses((status = 200, description = "the session since the start or the last reset as an experiment file (sim/experiments/README.md): the parameter set, the Psi it began with, and every input (Psi, first step, push) at the step it applied, as `t_s` = step x dt; `felis run --experiment` of it steps through the same states and gives the same gait figures as `GET /api/metrics` at the same step", body = Object), (status = 409, description = "not replayable: nothing has run yet, longer than an experiment may last, or too many inputs", body = ErrorBody)))]
 pub(super) async fn session(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     let snap = st.live.snapshot.borrow().clone();
     let e = snap
@@ -37,12 +37,15 @@ pub(super) async fn session(State(st): State<AppState>) -> Result<Json<Value>, A
 pub(super) const STREAM_HZ: u64 = 30;
 
 /// Server-Sent Events: `snapshot` (the state, at most 30 Hz) and `event` (every gait or
-/// fall event). A slow client skips snapshots (only the latest is kept) and, past the
-/// broadcast buffer, events; it never holds up the simulation. The stream ends when the
-/// simulation loop stops (server shutdown).
-#[utoipa::path(get, path = "/api/stream", responses((status = 200, description = "`snapshot` events (the state, as `GET /api/state`, <= 30 Hz) and `event` events (touch_down, lift_off, phase, push, fall)", content_type = "text/event-stream"), (status = 401, description = "a token is configured and this request lacks it (header or `access_token`)", body = ErrorBody)))]
+/// fall event, with its number as the SSE `id`). A client that reconnects with
+/// `Last-Event-ID` (as EventSource does) first gets the events after it that the server
+/// still keeps (the last 1,024). A slow client skips snapshots (only the latest is kept)
+/// and, past the broadcast buffer, events; it never holds up the simulation. The stream
+/// ends when the simulation loop stops (server shutdown).
+#[utoipa::path(get, path = "/api/stream", operation_id = "streamEvents", summary = "Stream snapshots and gait events (Server-Sent Events)", security((), ("bearer" = [])), params(("Last-Event-ID" = Option<String>, Header, description = "the id of the last `event` received: the stream first sends the kept events after it")), responses((status = 200, description = "`snapshot` events (the state, as `GET /api/state`, <= 30 Hz) and `event` events (touch_down, lift_off, phase, push, fall; each with its number as `id`)", content_type = "text/event-stream"), (status = 401, description = "a token is configured and this request lacks it (header or `access_token`)", body = ErrorBody)))]
 pub(super) async fn stream(
     State(st): State<AppState>,
+    headers: axum::http::HeaderMap,
 ) -> Sse<impl tokio_stream::Stream<Item = Result<SseEvent, std::convert::Infallible>>> {
     use tokio_stream::wrappers::{BroadcastStream, IntervalStream};
     use tokio_stream::StreamExt;
@@ -54,14 +57,22 @@ pub(super) async fn stream(
         let data = snap.borrow().state_json.clone();
         Ok(SseEvent::default().event("snapshot").data(&*data))
     });
-    let events = BroadcastStream::new(st.live.events.subscribe()).filter_map(|e| {
+    // An id that does not parse resumes nothing: the stream starts now.
+    let last_id = headers
+        .get("last-event-id")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.trim().parse::<u64>().ok());
+    let (missed, live) = st.live.events.subscribe_after(last_id);
+    let sse = |n: crate::serve::live::Numbered| {
+        Ok(SseEvent::default()
+            .event("event")
+            .id(n.id.to_string())
+            .data(&*n.data))
+    };
+    let events = tokio_stream::iter(missed)
+        .map(sse)
         // Lagged: skip what was missed.
-        e.ok().map(|e| {
-            Ok(SseEvent::default()
-                .event("event")
-                .data(serde_json::to_string(&e).expect("serialises")))
-        })
-    });
+        .chain(BroadcastStream::new(live).filter_map(move |e| e.ok().map(sse)));
     // End once the simulation loop has stopped (its snapshot channel closed), so that a
     // shutdown need not wait for clients that never hang up.
     let alive = st.live.snapshot.clone();
@@ -86,7 +97,7 @@ pub(super) struct Info {
     token_required: bool,
 }
 
-#[utoipa::path(get, path = "/api/info", responses((status = 200, body = Info)))]
+#[utoipa::path(get, path = "/api/info", operation_id = "getInfo", summary = "Read where the Rerun stream, the viewer and the dashboard are", responses((status = 200, body = Info)))]
 pub(super) async fn info(State(st): State<AppState>) -> Json<Info> {
     Json(Info {
         rerun_url: st.rerun_url.clone(),
@@ -135,19 +146,19 @@ pub(super) fn probe_answer(ok: bool, body: Health) -> (StatusCode, Json<Health>)
     (status, Json(Health { ok, ..body }))
 }
 
-#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "serving, and the simulation loop alive (stepping, or paused or fallen)", body = Health), (status = 503, description = "the loop has made no progress for longer than 2 s while it should step, or has stopped", body = Health)))]
+#[utoipa::path(get, path = "/healthz", operation_id = "checkHealth", summary = "Check that the server serves and its loop is alive", responses((status = 200, description = "serving, and the simulation loop alive (stepping, or paused or fallen)", body = Health), (status = 503, description = "the loop has made no progress for longer than 2 s while it should step, or has stopped", body = Health)))]
 pub(super) async fn healthz(State(st): State<AppState>) -> (StatusCode, Json<Health>) {
     let (h, body) = health(&st);
     probe_answer(h != LoopHealth::Stuck, body)
 }
 
-#[utoipa::path(get, path = "/readyz", responses((status = 200, description = "serving and stepping", body = Health), (status = 503, description = "not stepping: paused, fallen, stuck or stopped", body = Health)))]
+#[utoipa::path(get, path = "/readyz", operation_id = "checkReady", summary = "Check that the simulation steps", responses((status = 200, description = "serving and stepping", body = Health), (status = 503, description = "not stepping: paused, fallen, stuck or stopped", body = Health)))]
 pub(super) async fn readyz(State(st): State<AppState>) -> (StatusCode, Json<Health>) {
     let (h, body) = health(&st);
     probe_answer(h == LoopHealth::Stepping, body)
 }
 
-#[utoipa::path(get, path = "/api/limits", responses((status = 200, description = "every numeric input bound", body = Limits)))]
+#[utoipa::path(get, path = "/api/limits", operation_id = "getLimits", summary = "Read every numeric input bound", responses((status = 200, description = "every numeric input bound", body = Limits)))]
 pub(super) async fn limits() -> Json<Limits> {
     Json(live_limits())
 }

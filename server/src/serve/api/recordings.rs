@@ -25,7 +25,7 @@ pub(super) struct RecordingReq {
     name: String,
 }
 
-#[utoipa::path(post, path = "/api/recordings", request_body = RecordingReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "a recording is in progress, or the name is taken", body = ErrorBody), (status = 507, description = "the recordings folder is not writable or has too little free space", body = ErrorBody)))]
+#[utoipa::path(post, path = "/api/recordings", operation_id = "startRecording", summary = "Start a recording to an .rrd file", security((), ("bearer" = [])), request_body = RecordingReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value; `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "a recording is in progress, or the name is taken", body = ErrorBody), (status = 507, description = "the recordings folder is not writable or has too little free space", body = ErrorBody)))]
 pub(super) async fn start_recording(
     State(st): State<AppState>,
     Body(r): Body<RecordingReq>,
@@ -35,7 +35,7 @@ pub(super) async fn start_recording(
     send(&st, Command::StartRecording { name: r.name, path }).await
 }
 
-#[utoipa::path(delete, path = "/api/recordings/current", request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "no recording in progress", body = ErrorBody)))]
+#[utoipa::path(delete, path = "/api/recordings/current", operation_id = "stopRecording", summary = "Stop the current recording", security((), ("bearer" = [])), request_body = EmptyReq, responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 422, description = "a field given (there are none)", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody), (status = 409, description = "no recording in progress", body = ErrorBody)))]
 pub(super) async fn stop_recording(
     State(st): State<AppState>,
     Body(EmptyReq {}): Body<EmptyReq>,
@@ -64,7 +64,7 @@ pub(super) struct Recordings {
     current: Option<String>,
 }
 
-#[utoipa::path(get, path = "/api/recordings", responses((status = 200, description = "the recordings folder's `.rrd` files", body = Recordings)))]
+#[utoipa::path(get, path = "/api/recordings", operation_id = "listRecordings", summary = "List the recordings", responses((status = 200, description = "the recordings folder's `.rrd` files", body = Recordings)))]
 pub(super) async fn list_recordings(State(st): State<AppState>) -> Json<Recordings> {
     let current = st.live.snapshot.borrow().state.recording.clone();
     let stopped = st.live.stopped.lock().expect("not poisoned").clone();
@@ -97,7 +97,7 @@ pub(super) async fn list_recordings(State(st): State<AppState>) -> Json<Recordin
     })
 }
 
-#[utoipa::path(get, path = "/api/recordings/{name}", params(("name" = String, Path, description = "a recording name, optionally with `.rrd`")), responses((status = 200, description = "the .rrd file", content_type = "application/octet-stream"), (status = 404, description = "no such recording", body = ErrorBody), (status = 409, description = "still recording", body = ErrorBody), (status = 422, description = "not a recording name", body = ErrorBody)))]
+#[utoipa::path(get, path = "/api/recordings/{name}", operation_id = "downloadRecording", summary = "Download a recording", params(("name" = String, Path, description = "a recording name, optionally with `.rrd`")), responses((status = 200, description = "the .rrd file", content_type = "application/octet-stream"), (status = 404, description = "no such recording", body = ErrorBody), (status = 409, description = "still recording", body = ErrorBody), (status = 422, description = "not a recording name", body = ErrorBody)))]
 pub(super) async fn get_recording(
     State(st): State<AppState>,
     axum::extract::Path(name): axum::extract::Path<String>,

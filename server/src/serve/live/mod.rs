@@ -12,17 +12,19 @@ use felis_sim::{
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio::sync::{mpsc, oneshot, watch};
 
 use crate::output::rerun_log::{self, About, Logger, Tracing};
 use crate::serve::bounds;
 use rerun::external::re_log;
 
+mod events;
 mod recording;
 mod session;
 mod stepping;
 mod view;
 
+pub use events::*;
 use recording::*;
 pub use session::*;
 use stepping::*;
@@ -233,8 +235,8 @@ pub struct Live {
     pub stop: Arc<std::sync::atomic::AtomicBool>,
     commands: mpsc::Sender<(Command, oneshot::Sender<Reply>)>,
     pub snapshot: watch::Receiver<Arc<Snapshot>>,
-    /// Subscribe for gait, fall and server events.
-    pub events: broadcast::Sender<LiveEvent>,
+    /// Subscribe for gait, fall and server events (numbered, the recent ones kept).
+    pub events: EventLog,
     /// The loop's progress, for `/healthz` and `/readyz`.
     pub heartbeat: Arc<Heartbeat>,
     /// The recordings the loop stopped by itself, and why.
@@ -287,7 +289,7 @@ pub fn spawn(opts: Options) -> anyhow::Result<(Live, std::thread::JoinHandle<()>
     let lp = Loop::build(&opts)?;
     let (cmd_tx, cmd_rx) = mpsc::channel(64);
     let (snap_tx, snap_rx) = watch::channel(Arc::new(lp.snapshot()));
-    let (ev_tx, _) = broadcast::channel(1024);
+    let ev_tx = EventLog::new();
     let events = ev_tx.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let heartbeat = Arc::new(Heartbeat::new());

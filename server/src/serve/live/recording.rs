@@ -104,7 +104,7 @@ impl Loop {
     /// space (see [`STOP_RECORDING_FREE_SHARE`]); true if it did. The reason goes to
     /// stderr, the state, the event stream, the list of recordings and the file's
     /// properties.
-    pub(super) fn guard_storage(&mut self, events: &broadcast::Sender<LiveEvent>) -> bool {
+    pub(super) fn guard_storage(&mut self, events: &EventLog) -> bool {
         if self.storage_checked.elapsed() < STORAGE_CHECK_EVERY {
             return false;
         }
@@ -151,7 +151,7 @@ impl Loop {
         // Flushed, then closed (footer written) when the stream drops.
         logger.flush();
         drop(logger);
-        let _ = events.send(LiveEvent::Server(ServerEvent::RecordingStopped(
+        events.send(&LiveEvent::Server(ServerEvent::RecordingStopped(
             stopped.clone(),
         )));
         self.stopped

@@ -3,7 +3,9 @@
 use super::*;
 
 pub(super) const RECENT: usize = 8;
-pub(super) const METRICS_SINCE_S: f64 = 2.0;
+/// The live metrics' warm-up: the headless runs' default, so that the dashboard and
+/// `felis run` give the same figures for the same walk.
+pub(super) const METRICS_SINCE_S: f64 = felis_sim::experiment::DEFAULT_WARMUP_S;
 
 /// Where the metrics' window starts at time `t`: [`METRICS_SINCE_S`], or the start while the
 /// run is not longer than that. One rule for the live metrics and the session's replay.
@@ -347,7 +349,7 @@ impl Loop {
     /// Step `n` times, or fewer once `budget` of wall time has passed (so that the loop
     /// sees its stop flag and commands every few ms however slow a step is): the automatic
     /// first step when due, events out, loggers fed. The steps taken.
-    fn advance(&mut self, n: u64, events: &broadcast::Sender<LiveEvent>, budget: Duration) -> u64 {
+    fn advance(&mut self, n: u64, events: &EventLog, budget: Duration) -> u64 {
         let start = Instant::now();
         for i in 0..n {
             if i > 0 && start.elapsed() >= budget {
@@ -364,7 +366,7 @@ impl Loop {
             let evs = self.sim.step();
             for e in evs {
                 // No subscribers is fine.
-                let _ = events.send(LiveEvent::Sim(*e));
+                events.send(&LiveEvent::Sim(*e));
             }
             if self.live_log.is_some() || self.file_log.is_some() {
                 let evs = evs.to_vec();
@@ -409,7 +411,7 @@ pub const ADVANCE_BUDGET: Duration = Duration::from_millis(5);
 pub(super) struct Channels {
     pub(super) commands: mpsc::Receiver<(Command, oneshot::Sender<Reply>)>,
     pub(super) snapshots: watch::Sender<Arc<Snapshot>>,
-    pub(super) events: broadcast::Sender<LiveEvent>,
+    pub(super) events: EventLog,
     pub(super) stop: Arc<std::sync::atomic::AtomicBool>,
     pub(super) heartbeat: Arc<Heartbeat>,
 }
@@ -507,7 +509,7 @@ mod tests {
     #[test]
     fn pushes_in_flight_are_capped() {
         let mut lp = Loop::build(&options()).unwrap();
-        let (events, _) = broadcast::channel(1024);
+        let events = EventLog::new();
         lp.apply(Command::Pause).unwrap();
         let push = |lp: &mut Loop, push: Push| {
             lp.apply(Command::Input(Input::Push {
@@ -554,7 +556,7 @@ mod tests {
     #[test]
     fn a_batch_keeps_to_its_wall_time_budget() {
         let mut lp = Loop::build(&options()).unwrap();
-        let (events, _) = broadcast::channel(1024);
+        let events = EventLog::new();
         let start = Instant::now();
         let n = lp.advance(u64::MAX, &events, ADVANCE_BUDGET);
         let took = start.elapsed();
@@ -614,7 +616,7 @@ mod tests {
     #[test]
     fn a_session_replays_bit_for_bit() {
         let mut lp = Loop::build(&options()).unwrap();
-        let (events, _) = broadcast::channel(1024);
+        let events = EventLog::new();
         let input = |lp: &mut Loop, i: Input| lp.apply(Command::Input(i)).unwrap();
         lp.advance(1500, &events, Duration::MAX);
         input(
@@ -680,7 +682,7 @@ mod tests {
                 ramp_s: 1.0,
             },
         );
-        lp.advance(6500, &events, Duration::MAX);
+        lp.advance(19_000, &events, Duration::MAX);
         assert!(lp.sim.time() > METRICS_SINCE_S, "{:?}", lp.sim.status());
         assert!(matches!(
             lp.session.experiment(lp.sim.step_count()).unwrap().params,
@@ -694,7 +696,7 @@ mod tests {
     #[test]
     fn the_live_gait_log_stays_bounded() {
         let mut lp = Loop::build(&options()).unwrap();
-        let (events, _) = broadcast::channel(1024);
+        let events = EventLog::new();
         let walk = |lp: &mut Loop, secs: f64| {
             let mut held = Vec::new();
             let end = lp.sim.time() + secs;
@@ -784,7 +786,7 @@ mod tests {
             ));
             std::fs::create_dir_all(&dir).unwrap();
             let mut lp = Loop::build(&options()).unwrap();
-            let (events, _) = broadcast::channel(1024);
+            let events = EventLog::new();
             for op in seq {
                 match op {
                     Op::Cmd(Command::StartRecording { name, .. }) => {
