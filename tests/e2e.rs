@@ -1316,6 +1316,37 @@ fn a_grid_sweep_runs_every_point_and_equals_single_runs() {
     }
 }
 
+/// A taken HTTP port is refused before anything starts: one line naming the port and its
+/// holder (another Felis server, or another program), nothing printed before it.
+#[test]
+fn a_taken_port_is_named_with_its_holder() {
+    let srv = Server::start(&["--rerun-port", "0"]);
+    let other = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let other = other.local_addr().unwrap().to_string();
+    let felis_addr = srv.base.strip_prefix("http://").unwrap().to_string();
+    for (addr, holder) in [
+        (felis_addr, "another Felis server"),
+        (other, "another program"),
+    ] {
+        let r = Command::new(env!("CARGO_BIN_EXE_felis"))
+            .args(["serve", "--bind", &addr, "--rerun-port", "0"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{err}");
+        assert!(
+            r.stdout.is_empty(),
+            "{}",
+            String::from_utf8_lossy(&r.stdout)
+        );
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(
+            err.contains(&format!("--bind {addr}: the port is taken, by {holder}")),
+            "{err}"
+        );
+    }
+}
+
 /// A user error is one line naming the option, with no backtrace even when RUST_BACKTRACE
 /// asks for one; a negative number is read as the option's value, not as a flag.
 #[test]

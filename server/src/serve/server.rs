@@ -104,6 +104,9 @@ pub fn main(a: ServeArgs) -> Result<()> {
             ))
         }
     };
+    // Before the Rerun stream starts (and prints where it is): a taken HTTP port is the
+    // first and only thing said.
+    check_free(&a.bind)?;
     let server = start_with(
         Start {
             live: live::Options {
@@ -133,6 +136,40 @@ pub fn main(a: ServeArgs) -> Result<()> {
     server.wait()?;
     eprintln!("felis: shut down");
     Ok(())
+}
+
+/// Whether `--bind` can be bound; if its port is taken, an error that names it and says
+/// whether another Felis server holds it (it answers `GET /api/info`).
+fn check_free(bind: &str) -> Result<()> {
+    use std::io::{Read, Write};
+    let Err(e) = std::net::TcpListener::bind(bind) else {
+        return Ok(());
+    };
+    if e.kind() != std::io::ErrorKind::AddrInUse {
+        return Err(e).with_context(|| format!("--bind {bind}"));
+    }
+    let felis = (|| {
+        let addr = std::net::ToSocketAddrs::to_socket_addrs(bind)
+            .ok()?
+            .next()?;
+        let t = std::time::Duration::from_millis(500);
+        let mut c = std::net::TcpStream::connect_timeout(&addr, t).ok()?;
+        c.set_read_timeout(Some(t)).ok()?;
+        c.write_all(b"GET /api/info HTTP/1.0\r\nHost: localhost\r\n\r\n")
+            .ok()?;
+        let mut answer = String::new();
+        let _ = c.take(64 << 10).read_to_string(&mut answer);
+        Some(answer.contains("\"token_required\""))
+    })()
+    .unwrap_or(false);
+    let holder = if felis {
+        "another Felis server"
+    } else {
+        "another program"
+    };
+    anyhow::bail!(
+        "--bind {bind}: the port is taken, by {holder} (stop it, or choose another --bind)"
+    )
 }
 
 /// What a server starts with: the loop's options (its Rerun stream is the one given
