@@ -48,6 +48,9 @@ pub struct Thresholds {
     pub pacing_percent: Option<f64>,
 }
 
+/// How long after the clients start the pacing window opens.
+const PACING_SETTLE: Duration = Duration::from_secs(1);
+
 /// The server under load for `secs` wall seconds at rate 1: the clients of `shape`; a
 /// recording in progress and the live Rerun stream, with the Rerun CLI connected to it
 /// when it is on the PATH. Prints the figures as JSON, then fails if one is beyond
@@ -59,6 +62,9 @@ pub fn load(
     shape: Shape,
     limits: Thresholds,
 ) -> Result<()> {
+    if !(secs > 2.0 * PACING_SETTLE.as_secs_f64()) {
+        anyhow::bail!("--duration must be over 2 s with --load: the first second is not measured");
+    }
     let Shape {
         pollers: n_pollers,
         writers: n_writers,
@@ -84,6 +90,11 @@ pub fn load(
     let pollers = pollers(addr, deadline, n_pollers);
     let writers = writers(addr, deadline, n_writers, psi);
     let streams = stream_readers(addr, deadline, n_streams, slow);
+    // The pacing is measured from one second after the clients started: their threads and
+    // first connections are a start-up transient that the loop catches up on afterwards
+    // (either way: runs of a debug build on an idle machine gave -7.6 % to +3.3 % over the
+    // whole window, the sign set by where the window's ends fell).
+    std::thread::sleep(PACING_SETTLE);
     let (w0, t0) = (Instant::now(), l.snapshot.borrow().state.t);
     let mut rss_max = rss0;
     while Instant::now() < deadline {
