@@ -62,7 +62,7 @@ pub fn load(
     shape: Shape,
     limits: Thresholds,
 ) -> Result<()> {
-    if !(secs > 2.0 * PACING_SETTLE.as_secs_f64()) {
+    if secs.is_nan() || secs <= 2.0 * PACING_SETTLE.as_secs_f64() {
         anyhow::bail!("--duration must be over 2 s with --load: the first second is not measured");
     }
     let Shape {
