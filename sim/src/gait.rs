@@ -616,15 +616,19 @@ mod tests {
     /// gives it; none below two steps, and none for a figure with fewer than two values.
     #[test]
     fn the_spread_beside_each_mean_is_the_sample_sd_of_the_steps() {
-        let mut g = Gait::default();
         let stances = [0.60, 0.62, 0.57, 0.65, 0.61];
-        let mut t = 0.0;
-        for st in stances {
-            g.touch_down(0, t, 0.05 + 0.1 * st);
-            g.lift_off(0, t + st, -0.07);
-            t += 1.0;
-        }
-        g.touch_down(0, t, 0.05);
+        // Five steps of one leg, each at its stance, one a second.
+        let walk = |mut g: Gait| {
+            let mut t = 0.0;
+            for st in stances {
+                g.touch_down(0, t, 0.05 + 0.1 * st);
+                g.lift_off(0, t + st, -0.07);
+                t += 1.0;
+            }
+            g.touch_down(0, t, 0.05);
+            g
+        };
+        let g = walk(Gait::default());
         let sum = g.summary(0, 0.0, 10.0);
         assert_eq!(sum.steps, 5);
         let sd = sum.sd.expect("five steps");
@@ -644,14 +648,7 @@ mod tests {
             "one step has no spread"
         );
         // The bounded log's running windows give the same spread, to the bit.
-        let mut b = Gait::bounded(4, &[0.0]);
-        let mut t = 0.0;
-        for st in stances {
-            b.touch_down(0, t, 0.05 + 0.1 * st);
-            b.lift_off(0, t + st, -0.07);
-            t += 1.0;
-        }
-        b.touch_down(0, t, 0.05);
+        let b = walk(Gait::bounded(4, &[0.0]));
         assert_eq!(format!("{:?}", b.summary(0, 0.0, 10.0)), format!("{sum:?}"));
     }
 
