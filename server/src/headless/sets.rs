@@ -18,8 +18,10 @@ pub struct ParamsArgs {
 
 #[derive(Args)]
 pub struct DiffArgs {
+    /// Set A, the one compared against (a name or a file).
     #[arg(default_value = "spec")]
     pub a: String,
+    /// Set B: its values that differ from A's are listed (a name or a file).
     #[arg(default_value = felis_sim::params::DEFAULT_SET)]
     pub b: String,
 }
@@ -28,7 +30,7 @@ pub struct DiffArgs {
 /// (exit status 1 if any).
 pub fn params(a: ParamsArgs) -> Result<()> {
     let Some(set) = a.check else {
-        println!("{}", load_params(&a.params)?.to_json());
+        println!("{}", load_params(&a.params)?.to_json_with_units());
         return Ok(());
     };
     let bounds = felis_sim::bounds::Bounds::embedded()?;

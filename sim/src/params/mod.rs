@@ -7,6 +7,8 @@
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+pub mod units;
+
 /// Where a value comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -437,29 +439,32 @@ fn err(path: impl Into<String>, message: impl Into<String>) -> ParamError {
 
 /// The named sets embedded in the library; [`DEFAULT_SET`] is the default of every command.
 pub const EMBEDDED: &[(&str, &str)] = &[
-    ("spec", include_str!("../params/spec.json")),
-    ("tuned", include_str!("../params/tuned.json")),
+    ("spec", include_str!("../../params/spec.json")),
+    ("tuned", include_str!("../../params/tuned.json")),
     // Found by felis tune inside the physiological bounds (params/physio-p1.json, with its
     // search report and checkpoint; this is a copy, checked identical by a test).
-    ("physio-p1", include_str!("../params/physio-p1.json")),
+    ("physio-p1", include_str!("../../params/physio-p1.json")),
     // Its refinement (params/physio-p3.json, an overlay on physio-p1; a copy likewise).
-    ("physio-p3", include_str!("../params/physio-p3.json")),
+    ("physio-p3", include_str!("../../params/physio-p3.json")),
     // physio-p3 refined for abrupt Psi steps and pushes at Psi 0.45 (params/physio-p9.json,
     // an overlay on physio-p3; a copy likewise).
-    ("physio-p9", include_str!("../params/physio-p9.json")),
+    ("physio-p9", include_str!("../../params/physio-p9.json")),
     // physio-p9 refined for the lift-off at Psi 0.05 (params/physio-p10.json, an overlay on
     // physio-p9; a copy likewise).
-    ("physio-p10", include_str!("../params/physio-p10.json")),
-    ("oscillator", include_str!("../params/oscillator.json")),
+    ("physio-p10", include_str!("../../params/physio-p10.json")),
+    ("oscillator", include_str!("../../params/oscillator.json")),
     // The cat's leg (issue 29): Model 3's muscles, paths and tendons under physio-p10's
     // controller, untuned (written by docs/anatomy/fit_paths.py).
-    ("cat-leg", include_str!("../params/cat-leg.json")),
+    ("cat-leg", include_str!("../../params/cat-leg.json")),
     // cat-leg with its afferents calibrated by one rule, untuned (fit_paths.py likewise).
-    ("cat-leg-cal", include_str!("../params/cat-leg-cal.json")),
+    ("cat-leg-cal", include_str!("../../params/cat-leg-cal.json")),
     // cat-leg-cal with the load sensor on f_Gas (a named departure from Table 3).
-    ("cat-leg-load", include_str!("../params/cat-leg-load.json")),
+    (
+        "cat-leg-load",
+        include_str!("../../params/cat-leg-load.json"),
+    ),
     // physio-p10 with the force-length floor alone (issue 29 step 1; fit_paths.py likewise).
-    ("floor-p10", include_str!("../params/floor-p10.json")),
+    ("floor-p10", include_str!("../../params/floor-p10.json")),
 ];
 
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).
@@ -502,7 +507,10 @@ impl ParamSet {
     pub fn from_json(text: &str) -> Result<Self, ParamError> {
         let value: serde_json::Value =
             serde_json::from_str(text).map_err(|e| err("", format!("invalid JSON: {e}")))?;
-        let value = resolve_overlay(value, 0)?;
+        let mut value = resolve_overlay(value, 0)?;
+        // Units are derived, not kept: a file may state them (as `felis params` prints
+        // them), and they must agree; the set and its hash are the same without them.
+        units::strip(&mut value).map_err(|(path, message)| err(path, message))?;
         let set: ParamSet = from_value(value)?;
         set.validate()?;
         Ok(set)
@@ -510,6 +518,13 @@ impl ParamSet {
 
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a ParamSet always serialises")
+    }
+
+    /// The set as JSON with each value's unit (`units::of`) beside it: what `felis
+    /// params` prints, and reads back as the same set.
+    pub fn to_json_with_units(&self) -> String {
+        let v = serde_json::to_value(self).expect("a ParamSet always serialises");
+        serde_json::to_string_pretty(&units::annotate(&v)).expect("serialises")
     }
 
     /// Checks that serde cannot express: finite numbers, positive time constants, known
