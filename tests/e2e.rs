@@ -974,10 +974,11 @@ fn column<A: Clone + 'static>(b: &arrow_array::RecordBatch, name: &str) -> A {
 fn a_recording_exports_to_the_trace_table_of_the_same_run() {
     use arrow_array::{Float64Array, UInt64Array};
     let dir = temp_dir("export");
-    let (rrd, exported, traced) = (
+    let (rrd, exported, traced, recorded) = (
         dir.join("walk.rrd"),
         dir.join("exported.parquet"),
         dir.join("traced.parquet"),
+        dir.join("recorded.parquet"),
     );
     let run = [
         "--psi",
@@ -987,9 +988,11 @@ fn a_recording_exports_to_the_trace_table_of_the_same_run() {
         "--set",
         "sim.fall.stall_s=1.6",
     ];
-    let mut rec = vec!["record", "--trace", "all", "--trace-hz", "500"];
+    // The same trace options, and the same --trace table, in `record` as in `run`.
+    let mut rec = vec!["record", "--neurons", "all", "--trace-hz", "500"];
     rec.extend(run);
     rec.extend(["--out", rrd.to_str().unwrap()]);
+    rec.extend(["--trace", recorded.to_str().unwrap()]);
     let r = felis(&rec);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let r = felis(&[
@@ -999,12 +1002,13 @@ fn a_recording_exports_to_the_trace_table_of_the_same_run() {
         exported.to_str().unwrap(),
     ]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let mut tr = vec!["run", "--trace-hz", "500", "--trace-neurons"];
+    let mut tr = vec!["run", "--trace-hz", "500", "--neurons", "all"];
     tr.extend(run);
     tr.extend(["--trace", traced.to_str().unwrap()]);
     let r = felis(&tr);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let ((se, e), (st, t)) = (read_parquet(&exported), read_parquet(&traced));
+    let (sr, rt) = read_parquet(&recorded);
     // The same columns with the same units, every neuron included.
     let names = |s: &arrow_schema::Schema| -> Vec<(String, String)> {
         s.fields()
@@ -1013,13 +1017,15 @@ fn a_recording_exports_to_the_trace_table_of_the_same_run() {
             .collect()
     };
     assert_eq!(names(&se), names(&st));
+    assert_eq!(names(&sr), names(&st));
     assert_eq!(se.fields().len(), 5 + 2 * 45 + 2 * 71);
-    // 3 s at 500 Hz; each exported row equals the trace's row of the same step.
-    assert!(
-        (1500..=1502).contains(&e.num_rows()),
-        "{} rows",
-        e.num_rows()
+    // 3 s at 500 Hz from t = 0, in all three; each exported row equals the trace's row
+    // of the same step.
+    assert_eq!(
+        (e.num_rows(), t.num_rows(), rt.num_rows()),
+        (1501, 1501, 1501)
     );
+    assert_eq!(rt.columns(), t.columns());
     let (es, ts): (UInt64Array, UInt64Array) = (column(&e, "step"), column(&t, "step"));
     let row_of: std::collections::HashMap<u64, usize> =
         (0..ts.len()).map(|i| (ts.value(i), i)).collect();
@@ -1044,6 +1050,23 @@ fn a_recording_exports_to_the_trace_table_of_the_same_run() {
     // The recording says what made it, and the table which recording it came from.
     let provenance: Value = serde_json::from_str(&se.metadata()["felis_provenance"]).unwrap();
     assert_eq!(provenance["recording"], rrd.to_str().unwrap());
+    let traced_by: Value = serde_json::from_str(&st.metadata()["felis_provenance"]).unwrap();
+    assert_eq!(provenance["params"], traced_by["params"]);
+    assert_eq!(provenance["params_hash"], traced_by["params_hash"]);
+    assert!(provenance["recorded_by"]
+        .as_str()
+        .unwrap()
+        .contains("record"));
+    // A rate that is not a whole number of steps is refused, naming the option.
+    let mut odd = vec!["run", "--trace-hz", "300", "--trace", "x.csv"];
+    odd.extend(run);
+    let r = felis(&odd);
+    assert!(!r.status.success());
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("--trace-hz 300"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
     // Not a recording: a clear error naming the file.
     let r = felis(&["export", traced.to_str().unwrap(), "--out", "x.csv"]);
     assert!(!r.status.success());
@@ -1076,14 +1099,17 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
         "--steps",
         steps.to_str().unwrap(),
     ]);
-    // A 30 s trace at 1 kHz: one row per simulated millisecond, every channel named,
-    // each with its unit in the field's metadata.
+    // A 30 s trace at the default 200 Hz: a row at t = 0 and every 5 ms after, evenly
+    // (20 steps of 0.25 ms apart), every channel named, each with its unit in the field's
+    // metadata.
     let (schema, t) = read_parquet(&trace);
-    assert!(
-        (29_999..=30_001).contains(&t.num_rows()),
-        "{} rows",
-        t.num_rows()
-    );
+    assert_eq!(t.num_rows(), 6001);
+    let (time, step): (Float64Array, UInt64Array) = (column(&t, "t"), column(&t, "step"));
+    assert_eq!((time.value(0), step.value(0)), (0.0, 0));
+    for i in 1..t.num_rows() {
+        assert_eq!(step.value(i) - step.value(i - 1), 20, "row {i}");
+        assert!((time.value(i) - 0.005 * i as f64).abs() < 1e-9, "row {i}");
+    }
     let unit = |name: &str| schema.field_with_name(name).unwrap().metadata()["unit"].clone();
     assert_eq!(unit("t"), "s");
     assert_eq!(unit("support_x"), "m");
@@ -1093,9 +1119,10 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
     // What made it: the same provenance as the run's JSON.
     let provenance: Value = serde_json::from_str(&schema.metadata()["felis_provenance"]).unwrap();
     assert_eq!(provenance, run["provenance"]);
+    // The channels, and each leg's 14 NPG neurons (--neurons npg, the default).
     assert_eq!(
         schema.fields().len(),
-        5 + 2 * 45,
+        5 + 2 * 45 + 2 * 14,
         "{:?}",
         schema.fields().iter().map(|f| f.name()).collect::<Vec<_>>()
     );
@@ -1118,20 +1145,24 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
         (speed - want).abs() < 1e-3 * want,
         "trace {speed} vs run {want}"
     );
-    // The steps table: the run's per-leg means over the steps in its window.
+    // The steps table: the run's per-leg means are those of the steps not marked warm-up
+    // (that ended within the run).
     let (_, s) = read_parquet(&steps);
     let leg: StringArray = column(&s, "leg");
+    let warmup: arrow_array::BooleanArray = column(&s, "warmup");
+    assert!(warmup.value(0) && !warmup.value(s.num_rows() - 1));
     let (start, stance, period): (Float64Array, Float64Array, Float64Array) = (
         column(&s, "t_start"),
         column(&s, "stance"),
         column(&s, "period"),
     );
+    for i in 0..s.num_rows() {
+        assert_eq!(warmup.value(i), start.value(i) < 5.0, "step {i}");
+    }
     for l in ["left", "right"] {
         let within: Vec<usize> = (0..s.num_rows())
             .filter(|&i| {
-                leg.value(i) == l
-                    && start.value(i) >= 5.0
-                    && start.value(i) + period.value(i) <= 30.0
+                leg.value(i) == l && !warmup.value(i) && start.value(i) + period.value(i) <= 30.0
             })
             .collect();
         let summary = &run["legs"][l];
@@ -1144,7 +1175,8 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
         let want = summary["stance_s"].as_f64().unwrap();
         assert!((mean - want).abs() < 1e-12, "{l} stance {mean} vs {want}");
     }
-    // The same steps as CSV, with a header of the column names.
+    // The same steps as CSV, with a header of the column names, and beside it the sidecar
+    // with each column's unit and the provenance.
     let r = felis(&[
         "run",
         "--psi",
@@ -1159,9 +1191,25 @@ fn traces_and_steps_as_tables_agree_with_the_run() {
     let mut lines = text.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "leg,t_start,stance,swing,period,duty,aep,pep,lift_delay,clearance,speed"
+        "leg,t_start,warmup,stance,swing,period,duty,aep,pep,lift_delay,clearance,speed"
     );
     assert_eq!(lines.count(), s.num_rows());
+    let side: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("steps.csv.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        side["columns"][1],
+        serde_json::json!({"name": "t_start", "unit": "s"})
+    );
+    assert_eq!(side["columns"][11]["unit"], "m/s");
+    assert_eq!(
+        side["metadata"]["felis_provenance"]["params"],
+        run["provenance"]["params"]
+    );
+    assert_eq!(
+        side["metadata"]["felis_provenance"]["params_hash"],
+        run["provenance"]["params_hash"]
+    );
     // A file of another kind is refused, naming it.
     let r = felis(&[
         "run",
@@ -1291,13 +1339,83 @@ fn a_grid_sweep_runs_every_point_and_equals_single_runs() {
         assert_eq!(single["speed_m_s"], run["speed_m_s"], "{psi} {set}");
         assert_eq!(single["legs"], run["legs"], "{psi} {set}");
     }
-    // Line mode: one JSON object per finished run, nothing else on stdout.
-    let r = sweep(&["--lines"]);
+    // Line mode: one JSON object per finished run, nothing else on stdout; each names its
+    // grid point as a value, and --out writes the results table with it as a column.
+    let dir = temp_dir("sweep-out");
+    let (csv, parquet) = (dir.join("runs.csv"), dir.join("runs.parquet"));
+    let r = sweep(&["--lines", "--out", parquet.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&r.stdout);
     assert_eq!(text.lines().count(), 4, "{text}");
-    assert!(text
+    // (Lines come as the runs finish: the points in any order, each once.)
+    let point = |r: &Value| {
+        (
+            r["psi"].to_string(),
+            r["grid"]["body.muscles.PB.fmax"].to_string(),
+        )
+    };
+    let mut from_lines: Vec<_> = text
         .lines()
-        .all(|l| serde_json::from_str::<Value>(l).is_ok()));
+        .map(|l| point(&serde_json::from_str(l).unwrap()))
+        .collect();
+    let mut from_runs: Vec<_> = runs.iter().map(point).collect();
+    from_lines.sort();
+    from_runs.sort();
+    assert_eq!(from_lines, from_runs);
+    from_runs.dedup();
+    assert_eq!(from_runs.len(), 4);
+    assert!(
+        from_runs.iter().all(|(_, f)| f == "80.0" || f == "100.0"),
+        "{from_runs:?}"
+    );
+    let (schema, t) = read_parquet(&parquet);
+    assert_eq!(t.num_rows(), 4);
+    let (psi, fmax, speed, stance): (
+        arrow_array::Float64Array,
+        arrow_array::Float64Array,
+        arrow_array::Float64Array,
+        arrow_array::Float64Array,
+    ) = (
+        column(&t, "psi"),
+        column(&t, "body.muscles.PB.fmax"),
+        column(&t, "speed_m_s"),
+        column(&t, "left/stance_s"),
+    );
+    for (i, run) in runs.iter().enumerate() {
+        assert_eq!(psi.value(i), run["psi"].as_f64().unwrap());
+        assert_eq!(
+            fmax.value(i),
+            run["grid"]["body.muscles.PB.fmax"].as_f64().unwrap()
+        );
+        assert_eq!(speed.value(i), run["speed_m_s"].as_f64().unwrap());
+        assert_eq!(
+            stance.value(i),
+            run["legs"]["left"]["stance_s"].as_f64().unwrap()
+        );
+    }
+    let sd: arrow_array::Float64Array = column(&t, "left/stance_s_sd");
+    assert_eq!(
+        sd.value(0),
+        runs[0]["legs"]["left"]["sd"]["stance_s"].as_f64().unwrap()
+    );
+    assert_eq!(
+        schema.field_with_name("speed_m_s").unwrap().metadata()["unit"],
+        "m/s"
+    );
+    let provenance: Value = serde_json::from_str(&schema.metadata()["felis_provenance"]).unwrap();
+    assert_eq!(
+        provenance["params_hash"],
+        runs[0]["provenance"]["params_hash"]
+    );
+    assert_eq!(provenance["grid"][0], "body.muscles.PB.fmax=80:100:20");
+    let r = sweep(&["--json", "--out", csv.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(
+        text.starts_with("psi,body.muscles.PB.fmax,speed_m_s,phase_lag,fallen,"),
+        "{text}"
+    );
+    assert_eq!(text.lines().count(), 5);
+    let _ = std::fs::remove_dir_all(&dir);
     // A path that does not exist, or a value the loader refuses: named, before any run.
     for (grid, named) in [
         ("body.muscles.PB.fmaxx=80:100:20", "body.muscles.PB.fmaxx"),
@@ -1362,6 +1480,15 @@ fn user_errors_are_one_line_and_negative_numbers_are_values() {
             &["run", "--params", "no-such-set", "--duration", "1"][..],
             "no-such-set",
         ),
+        // Tables are of one run: a sweep's experiment is named as the reason.
+        (
+            &["run", "--experiment", "sweep", "--trace", "x.csv"][..],
+            "--experiment sweep holds 11 runs",
+        ),
+        (
+            &["sweep", "--psi", "0.1", "--duration", "6", "--out", "x.txt"][..],
+            "--out x.txt",
+        ),
         // A --grid path is reported as --grid (it was a --set error).
         (
             &[
@@ -1390,4 +1517,32 @@ fn user_errors_are_one_line_and_negative_numbers_are_values() {
         );
         assert!(!err.contains("backtrace"), "{args:?}: {err}");
     }
+}
+
+/// A run in which no step completes after the warm-up has no gait figures: null in JSON
+/// (not 0), "-" in the table, and a line that says why.
+#[test]
+fn a_run_without_steps_has_null_figures_and_says_why() {
+    let run = ["run", "--duration", "6", "--first-step-at", "5.9"];
+    let r = felis_json(&[&run[..], &["--json"]].concat());
+    assert_eq!(r["legs"]["left"]["steps"], 0, "{r}");
+    assert!(r["speed_m_s"].is_null(), "{r}");
+    assert!(r["legs"]["left"]["stance_s"].is_null(), "{r}");
+    assert!(r["legs"]["right"]["duty"].is_null(), "{r}");
+    assert!(
+        r["no_figures"]
+            .as_str()
+            .unwrap()
+            .contains("no step of either leg"),
+        "{r}"
+    );
+    let out = felis(&run);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success());
+    assert!(text.contains("no figures: no step of either leg"), "{text}");
+    assert!(!text.contains("0.000"), "{text}");
+    // A walking run has figures and no such note.
+    let walk = felis_json(&["run", "--duration", "8", "--json"]);
+    assert!(walk["speed_m_s"].as_f64().unwrap() > 0.1);
+    assert!(walk.get("no_figures").is_none());
 }

@@ -138,6 +138,25 @@ mod tests {
         files
     }
 
+    /// Every option and argument of every command says what it is (`felis CMD --help`).
+    #[test]
+    fn every_option_has_help() {
+        use clap::CommandFactory;
+        fn walk(c: &clap::Command, at: &str, missing: &mut Vec<String>) {
+            for a in c.get_arguments() {
+                if a.get_help().is_none() && !["help", "version"].contains(&a.get_id().as_str()) {
+                    missing.push(format!("{at} --{}", a.get_id()));
+                }
+            }
+            for sub in c.get_subcommands() {
+                walk(sub, &format!("{at} {}", sub.get_name()), missing);
+            }
+        }
+        let mut missing = Vec::new();
+        walk(&super::Cli::command(), "felis", &mut missing);
+        assert!(missing.is_empty(), "no help: {missing:?}");
+    }
+
     /// docs/architecture.md's rules, checked on the sources: the study, the search, the
     /// headless commands, the outputs and the catalog never import the live server, and no
     /// module reaches into this file's command table.

@@ -11,17 +11,25 @@
 
 use serde::Serialize;
 
-/// The figures of one step (or their means over several).
+/// The figures of one step (or their means over several). In a summary of no steps each
+/// is null in JSON (see [`LegSummary`]), hence the schema's nullable numbers.
 #[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
 pub struct StepFigures {
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub stance_s: f64,
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub swing_s: f64,
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub period_s: f64,
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub duty: f64,
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub aep_m: f64,
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub pep_m: f64,
     /// AEP - PEP (m).
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub support_length_m: f64,
     /// Lift-off minus the NPG's switch to F before it (s): how promptly the foot leaves
     /// the ground when the flexor phase begins. NaN (null in JSON) if the step had no
@@ -29,6 +37,7 @@ pub struct StepFigures {
     #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub lift_delay_s: f64,
     /// Highest toe height above the ground during the swing (m).
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub clearance_m: f64,
 }
 
@@ -90,17 +99,43 @@ struct LegTrack {
     peak_height: f64,
 }
 
-/// Means over a set of steps of one leg, and their step-to-step spread.
+/// Means over a set of steps of one leg, and their step-to-step spread. Without steps
+/// the means are 0 here (so that sums over legs stay finite) but null in JSON: a leg that
+/// made no step has no stance, not a stance of 0 s.
 #[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LegSummary {
     pub steps: usize,
-    #[serde(flatten)]
+    /// Flattened in JSON (the `Serialize` below), so in the schema too.
+    #[cfg_attr(feature = "schema", serde(flatten))]
     pub mean: StepFigures,
     /// The sample standard deviation of each figure over the same steps (n - 1), as gait
     /// studies report it beside the mean; null with fewer than two steps (a figure's own
     /// null: fewer than two steps with a value).
     pub sd: Option<StepFigures>,
+}
+
+impl Serialize for LegSummary {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Json<'a> {
+            steps: usize,
+            #[serde(flatten)]
+            mean: StepFigures,
+            sd: &'a Option<StepFigures>,
+        }
+        Json {
+            steps: self.steps,
+            // serde_json writes a NaN as null.
+            mean: if self.steps == 0 {
+                StepFigures::from_array([f64::NAN; 9])
+            } else {
+                self.mean
+            },
+            sd: &self.sd,
+        }
+        .serialize(s)
+    }
 }
 
 /// The gait log of a run: both legs' steps and the support's position over time.

@@ -123,10 +123,16 @@ pub fn convergence(
         jobs.len(),
         rayon::current_num_threads()
     );
+    let bar = crate::output::tasks_bar("runs", jobs.len());
     let runs: Vec<(Setting, f64, f64, Report, f64)> = jobs
         .par_iter()
-        .map(|&(s, psi, d)| run_at(params, s, psi, secs, d).map(|(r, w)| (s, psi, d, r, w)))
+        .map(|&(s, psi, d)| {
+            let r = run_at(params, s, psi, secs, d).map(|(r, w)| (s, psi, d, r, w));
+            bar.inc(1);
+            r
+        })
         .collect::<Result<_>>()?;
+    bar.finish_and_clear();
     let find = |s: Setting, psi: f64, delay: f64| {
         let (_, _, _, r, w) = runs
             .iter()

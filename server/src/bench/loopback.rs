@@ -31,7 +31,7 @@ pub(super) fn loop_options(
         auto_start_s: Some(AUTO_START_S),
         rerun: None,
         record: record.map(|(tag, dir)| (tag.to_string(), dir.join(format!("{tag}.rrd")))),
-        tracing: rerun_log::Tracing::default(),
+        tracing: crate::output::channels::Tracing::default(),
         min_free_bytes: live::DEFAULT_MIN_FREE_BYTES,
     }
 }

@@ -3,6 +3,7 @@
 //! trace table). The run options shared with `felis sweep` live here (`Common`).
 
 use crate::catalog::{self, experiment_params, load_params, SetArgs};
+use crate::output::channels::Tracing;
 use crate::output::{provenance, rerun_log, table};
 use crate::study::report;
 use anyhow::{bail, Context, Result};
@@ -107,33 +108,86 @@ pub struct RunCmd {
     pub tables: TableArgs,
 }
 
-/// The run's data as tables (docs/cli.md, "Traces as tables").
+/// The run's data as tables (docs/cli.md, "Traces as tables"), and what its traces hold:
+/// the same options in `felis run` and `felis record`.
 #[derive(Args)]
 pub struct TableArgs {
     /// Write the run's time series to this file, .csv or .parquet: time, step, Psi, the
-    /// support, and per leg the synergies, NPG phase, muscles, joints, ground force, toe.
-    #[arg(long)]
+    /// support, per leg the synergies, NPG phase, muscles, joints, ground force and toe,
+    /// and the --neurons; a row at t = 0 and every 1/--trace-hz s after.
+    #[arg(long, value_name = "FILE")]
     pub trace: Option<std::path::PathBuf>,
-    /// Rows of --trace per simulated second.
-    #[arg(long, default_value_t = 1000.0)]
-    pub trace_hz: f64,
-    /// With --trace: every neuron's output too.
-    #[arg(long)]
-    pub trace_neurons: bool,
-    /// Write the run's steps to this file, .csv or .parquet: one row per step and leg.
-    #[arg(long)]
+    /// Write the run's steps to this file, .csv or .parquet: one row per step and leg,
+    /// each marked whether it fell in the warm-up (and so is not in the run's figures).
+    #[arg(long, value_name = "FILE")]
     pub steps: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub tracing: Tracing,
 }
 
 #[derive(Args)]
 pub struct RecordArgs {
     #[command(flatten)]
     pub run: RunArgs,
-    /// Output file.
-    #[arg(long, default_value = "recordings/walk.rrd")]
+    /// The recording to write (.rrd).
+    #[arg(long, value_name = "FILE", default_value = "recordings/walk.rrd")]
     pub out: std::path::PathBuf,
     #[command(flatten)]
-    pub tracing: rerun_log::Tracing,
+    pub tables: TableArgs,
+}
+
+/// The tables of one run (`--trace`, `--steps`): the trace sampled as the run goes, both
+/// written at its end with the run's provenance.
+struct Tables<'a> {
+    args: &'a TableArgs,
+    trace: Option<table::Trace>,
+}
+
+impl<'a> Tables<'a> {
+    /// Checks the trace rate against the run's time step (s) before it starts.
+    fn new(args: &'a TableArgs, dt: f64) -> Result<Self> {
+        args.tracing.check(dt)?;
+        Ok(Tables { args, trace: None })
+    }
+
+    fn sample(&mut self, sim: &felis_sim::Simulation) {
+        if self.args.trace.is_some() {
+            let tracing = self.args.tracing;
+            self.trace
+                .get_or_insert_with(|| table::Trace::new(sim, tracing))
+                .sample(sim)
+        }
+    }
+
+    fn write(
+        self,
+        sim: &felis_sim::Simulation,
+        provenance: &Provenance,
+        warmup_s: f64,
+    ) -> Result<()> {
+        let meta = vec![(
+            "felis_provenance".to_string(),
+            serde_json::to_string(provenance)?,
+        )];
+        if let (Some(path), Some(trace)) = (&self.args.trace, self.trace) {
+            let mut table = trace.into_table();
+            table.metadata = meta.clone();
+            table.write(path)?;
+            eprintln!(
+                "felis: wrote {} rows of {} columns to {}",
+                table.rows(),
+                table.columns.len(),
+                path.display()
+            );
+        }
+        if let Some(path) = &self.args.steps {
+            let mut table = table::steps(sim, warmup_s);
+            table.metadata = meta;
+            table.write(path)?;
+            eprintln!("felis: wrote {} steps to {}", table.rows(), path.display());
+        }
+        Ok(())
+    }
 }
 
 /// A run report with the wall-clock figures the pure library cannot know.
@@ -158,7 +212,7 @@ pub fn main(cmd: RunCmd) -> Result<()> {
     let p = run_protocol(&a)?;
     let params = a.common.set.apply(load_params(&a.common.params)?)?;
     let p = measurable(p)?;
-    let (_, t) = timed_run(params, &a.common.set.set, a.common.dt, &p, |_, _| {})?;
+    let (_, t) = one_run(params, &a.common.set.set, a.common.dt, &p, |_, _| {})?;
     print_run(t, a.common.json)
 }
 
@@ -251,7 +305,7 @@ fn single_run(a: &RunArgs) -> Result<(ParamSet, Protocol, Option<f64>)> {
             let mut runs = e.runs();
             if runs.len() != 1 {
                 bail!(
-                    "{name} is a sweep of {} runs: give one with --psi",
+                    "--experiment {name} holds {} runs, and tables and recordings are of one run: give an experiment of one run, or --psi (and the other run options) without --experiment",
                     runs.len()
                 );
             }
@@ -268,40 +322,18 @@ fn single_run(a: &RunArgs) -> Result<(ParamSet, Protocol, Option<f64>)> {
 
 /// `felis run --trace/--steps`: one run, its tables written beside the usual output.
 fn run_with_tables(a: &RunArgs, out: &TableArgs) -> Result<()> {
-    if !(out.trace_hz.is_finite() && out.trace_hz > 0.0 && out.trace_hz <= 1e5) {
-        bail!("--trace-hz must be in (0, 100000]");
-    }
     let (params, p, dt) = single_run(a)?;
-    let mut trace: Option<table::Trace> = None;
-    let (sim, t) = timed_run(params, &a.common.set.set, dt, &p, |sim, _| {
-        if out.trace.is_some() {
-            trace
-                .get_or_insert_with(|| table::Trace::new(sim, out.trace_hz, out.trace_neurons))
-                .sample(sim)
-        }
+    let mut tables = Tables::new(out, step_of(&params, dt))?;
+    let (sim, t) = one_run(params, &a.common.set.set, dt, &p, |sim, _| {
+        tables.sample(sim)
     })?;
-    let meta = [(
-        "felis_provenance".to_string(),
-        serde_json::to_string(&t.provenance)?,
-    )];
-    if let (Some(path), Some(trace)) = (&out.trace, trace) {
-        let mut table = trace.into_table();
-        table.metadata = meta.to_vec();
-        table.write(path)?;
-        eprintln!(
-            "felis: wrote {} rows of {} columns to {}",
-            table.rows(),
-            table.columns.len(),
-            path.display()
-        );
-    }
-    if let Some(path) = &out.steps {
-        let mut table = table::steps(&sim);
-        table.metadata = meta.to_vec();
-        table.write(path)?;
-        eprintln!("felis: wrote {} steps to {}", table.rows(), path.display());
-    }
+    tables.write(&sim, &t.provenance, p.warmup_s)?;
     print_run(t, a.common.json)
+}
+
+/// The time step a run of `params` takes (s): `dt`, or the set's.
+fn step_of(params: &ParamSet, dt: Option<f64>) -> f64 {
+    dt.unwrap_or(params.sim.dt_ms.value * 1e-3)
 }
 
 /// One run: its JSON object, or the table.
@@ -326,6 +358,7 @@ pub fn print_runs(runs: &[Timed], json: bool) -> Result<()> {
 
 pub fn record(a: RecordArgs) -> Result<()> {
     let (params, p, dt) = single_run(&a.run)?;
+    let mut tables = Tables::new(&a.tables, step_of(&params, dt))?;
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -343,12 +376,14 @@ pub fn record(a: RecordArgs) -> Result<()> {
         name: format!("felis record: {what}, {} s, {}", p.duration_s, params.name),
         experiment: Some(json!({"experiment": a.run.experiment, "dt_s": dt, "protocol": p})),
     };
-    let mut logger = rerun_log::Logger::new(rec, &params, &neurons, a.tracing, &about)?;
-    let (_, t) = timed_run(params, &a.run.common.set.set, dt, &p, |sim, events| {
-        logger.log(sim, events)
+    let mut logger = rerun_log::Logger::new(rec, &params, &neurons, a.tables.tracing, &about)?;
+    let (sim, t) = one_run(params, &a.run.common.set.set, dt, &p, |sim, events| {
+        logger.log(sim, events);
+        tables.sample(sim);
     })?;
     logger.flush();
     drop(logger);
+    tables.write(&sim, &t.provenance, p.warmup_s)?;
     eprintln!(
         "felis: recorded {:.1} s of simulation to {} in {:.1} s ({:.1}x real time)",
         t.report.steps_simulated as f64 * t.report.dt_s,
@@ -360,6 +395,24 @@ pub fn record(a: RecordArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&t)?);
     }
     Ok(())
+}
+
+/// [`timed_run`] of one run, with its progress in simulated seconds on stderr.
+fn one_run(
+    params: ParamSet,
+    set: &[String],
+    dt: Option<f64>,
+    p: &Protocol,
+    mut progress: impl FnMut(&felis_sim::Simulation, &[felis_sim::Event]),
+) -> Result<(felis_sim::Simulation, Timed)> {
+    let bar = crate::output::simulated_seconds_bar(p.duration_s, false);
+    let mut seconds = crate::output::Seconds::of(&bar);
+    let run = timed_run(params, set, dt, p, |sim, events| {
+        progress(sim, events);
+        seconds.tick(sim.time());
+    });
+    bar.finish_and_clear();
+    run
 }
 
 pub fn timed_run(
@@ -421,12 +474,20 @@ fn print_rows(runs: &[(&Report, Option<f64>)]) {
     for &(r, rtf) in runs {
         let (nl, nr) = (r.figures.legs.left.steps, r.figures.legs.right.steps);
         let (l, rt) = (&r.figures.legs.left.mean, &r.figures.legs.right.mean);
-        println!(
-            "{:>5.2} {:>7.3} {:>6} {:>5} | {:>4} {:>7.3} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>4} {:>7.3} {:>7.3} {:>5.2} {:>7.3} {:>7.3} | {:>6}",
-            r.psi, r.figures.speed_m_s, opt(r.figures.phase_lag, 2), opt(r.fall_time_s, 1),
-            nl, l.stance_s, l.swing_s, l.period_s, l.duty, l.aep_m, l.pep_m,
-            nr, rt.stance_s, rt.swing_s, rt.duty, rt.aep_m, rt.pep_m, opt(rtf, 1)
+        // A leg without steps has no figures: "-", as null in JSON.
+        let (ol, or) = (
+            |v: f64, d| opt((nl > 0).then_some(v), d),
+            |v: f64, d| opt((nr > 0).then_some(v), d),
         );
+        println!(
+            "{:>5.2} {:>7} {:>6} {:>5} | {:>4} {:>7} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>4} {:>7} {:>7} {:>5} {:>7} {:>7} | {:>6}",
+            r.psi, opt(r.figures.stepped().then_some(r.figures.speed_m_s), 3), opt(r.figures.phase_lag, 2), opt(r.fall_time_s, 1),
+            nl, ol(l.stance_s, 3), ol(l.swing_s, 3), ol(l.period_s, 3), ol(l.duty, 2), ol(l.aep_m, 3), ol(l.pep_m, 3),
+            nr, or(rt.stance_s, 3), or(rt.swing_s, 3), or(rt.duty, 2), or(rt.aep_m, 3), or(rt.pep_m, 3), opt(rtf, 1)
+        );
+        if let Some(why) = &r.no_figures {
+            println!("  no figures: {why}");
+        }
         for s in r.segments.iter().flatten() {
             println!(
                 "  segment {:>5.1}-{:<5.1} psi {:.2}: speed {:.3} m/s, lag {}, duty L {:.2} R {:.2}, period L {:.3} s",
@@ -451,12 +512,18 @@ pub struct ExportArgs {
 pub fn export(a: ExportArgs) -> Result<()> {
     let ExportArgs { recording, out } = a;
     let mut table = table::from_recording(&recording)?;
+    let property = |entity, field| table::recording_property(&recording, entity, field);
+    // The provenance of a run's table, with the set as the recording names it (its
+    // overrides are in the recording's command line).
     table.metadata = vec![(
         "felis_provenance".to_string(),
         serde_json::to_string(&json!({
             "felis": provenance::VERSION,
             "git_revision": provenance::GIT_REVISION,
+            "params": property("params", "name")?,
+            "params_hash": property("params", "hash")?,
             "recording": recording.display().to_string(),
+            "recorded_by": property("felis", "command_line")?,
             "command_line": std::env::args().collect::<Vec<_>>(),
         }))?,
     )];

@@ -3,11 +3,13 @@
 
 use super::run::{measurable, print_runs, protocol, timed_run, Common, Timed};
 use crate::catalog::{load_params, SetArgs};
+use crate::output::table::{Column, Data, Table};
 use crate::tuning::slurm;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use felis_sim::ParamSet;
 use rayon::prelude::*;
+use serde_json::Value;
 
 #[derive(Args)]
 pub struct SweepArgs {
@@ -21,6 +23,11 @@ pub struct SweepArgs {
     /// One JSON line per finished run on stdout, no progress bar (for batch logs).
     #[arg(long)]
     pub lines: bool,
+    /// Also write the results table to this file, .csv or .parquet: a row per run with
+    /// its Psi, a column per --grid path, and its figures (means and step-to-step SD per
+    /// leg), with the sweep's provenance.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub common: Common,
     #[command(flatten)]
@@ -60,6 +67,17 @@ pub fn parse_range(s: &str) -> Result<Vec<f64>> {
 /// Every point of the sweep: its Psi and its `--set` overrides (the fixed ones, then one
 /// per --grid), each checked before any run starts.
 fn grid_points(a: &SweepArgs, base: &ParamSet) -> Result<Vec<(f64, SetArgs)>> {
+    if let Some(out) = &a.out {
+        if !matches!(
+            out.extension().and_then(|e| e.to_str()),
+            Some("csv" | "parquet")
+        ) {
+            bail!(
+                "--out {}: a results table is a .csv or a .parquet file",
+                out.display()
+            );
+        }
+    }
     let mut points = vec![a.common.set.clone()];
     let known: std::collections::BTreeSet<String> =
         base.leaves().into_iter().map(|(p, _)| p).collect();
@@ -109,25 +127,148 @@ pub fn main(a: SweepArgs) -> Result<()> {
         .par_iter()
         .map(|(psi, set)| {
             let p = protocol(&a.common, vec![(0.0, *psi)], 0.0)?;
-            let mut last = 0.0;
+            let mut seconds = crate::output::Seconds::of(&bar);
             let params = set.apply(base.clone())?;
             let (_, t) = timed_run(params, &set.set, a.common.dt, &p, |sim, _| {
-                if sim.time() - last >= 1.0 {
-                    last = sim.time();
-                    bar.inc(1);
-                }
+                seconds.tick(sim.time())
             })?;
             if a.lines {
-                println!("{}", serde_json::to_string(&t)?);
+                println!("{}", serde_json::to_string(&with_grid(&t, set, &a.grid)?)?);
             }
             Ok(t)
         })
         .collect::<Result<_>>()?;
     bar.finish_and_clear();
+    let results: Vec<Value> = runs
+        .iter()
+        .zip(&points)
+        .map(|(t, (_, set))| with_grid(t, set, &a.grid))
+        .collect::<Result<_>>()?;
     if !a.lines {
-        print_runs(&runs, a.common.json)?;
+        if a.common.json {
+            println!("{}", serde_json::to_string_pretty(&results)?);
+        } else {
+            print_runs(&runs, false)?;
+        }
     }
+    write_results(&a, &results)
+}
+
+/// The `--grid` paths, as the runs' `grid` objects and the table's columns name them.
+fn grid_paths(grid: &[String]) -> Vec<&str> {
+    grid.iter()
+        .filter_map(|g| g.split_once('=').map(|(p, _)| p.trim()))
+        .collect()
+}
+
+/// A run's JSON with its grid values (see [`add_grid`]).
+fn with_grid(t: &Timed, set: &SetArgs, grid: &[String]) -> Result<Value> {
+    let mut v = serde_json::to_value(t)?;
+    add_grid(&mut v, set, grid);
+    Ok(v)
+}
+
+/// `"grid": {PATH: value}` in a run's JSON, read from its point's overrides: the last of
+/// them, one per --grid (`grid_points`).
+fn add_grid(v: &mut Value, set: &SetArgs, grid: &[String]) {
+    if grid.is_empty() {
+        return;
+    }
+    let values = &set.set[set.set.len() - grid.len()..];
+    let g: serde_json::Map<String, Value> = grid_paths(grid)
+        .into_iter()
+        .zip(values)
+        .map(|(path, s)| {
+            let x = s.rsplit_once('=').and_then(|(_, x)| x.parse::<f64>().ok());
+            (path.to_string(), x.map_or(Value::Null, Value::from))
+        })
+        .collect();
+    v["grid"] = Value::Object(g);
+}
+
+/// `--out`: the results table of the runs (JSON as `felis run --json` prints it, with
+/// `grid`), one row each.
+fn write_results(a: &SweepArgs, runs: &[Value]) -> Result<()> {
+    let Some(path) = &a.out else {
+        return Ok(());
+    };
+    let mut table = results_table(runs, &grid_paths(&a.grid));
+    let provenance = serde_json::json!({
+        "felis": crate::output::provenance::VERSION,
+        "git_revision": crate::output::provenance::GIT_REVISION,
+        "params": runs.first().map(|r| r["provenance"]["params"].clone()),
+        "params_hash": runs.first().map(|r| r["provenance"]["params_hash"].clone()),
+        "set": a.common.set.set,
+        "grid": a.grid,
+        "command_line": std::env::args().collect::<Vec<_>>(),
+    });
+    table.metadata = vec![("felis_provenance".into(), provenance.to_string())];
+    table.write(path)?;
+    eprintln!("felis: wrote {} runs to {}", table.rows(), path.display());
     Ok(())
+}
+
+/// The leg figures of the results table: each a mean column and an SD column.
+const LEG_FIGURES: [(&str, &str); 9] = [
+    ("stance_s", "s"),
+    ("swing_s", "s"),
+    ("period_s", "s"),
+    ("duty", ""),
+    ("aep_m", "m"),
+    ("pep_m", "m"),
+    ("support_length_m", "m"),
+    ("lift_delay_s", "s"),
+    ("clearance_m", "m"),
+];
+
+/// One row per run: Psi, the grid values, speed, lag, fall, and per leg its steps and
+/// each figure's mean and SD (NaN where the run has none: no steps, or fewer than two).
+fn results_table(runs: &[Value], grid: &[&str]) -> Table {
+    let num = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    let f64s = |name: String, unit, f: &dyn Fn(&Value) -> f64| Column {
+        name,
+        unit,
+        data: Data::F64(runs.iter().map(f).collect()),
+    };
+    let mut columns = vec![f64s("psi".into(), "", &|r| num(&r["psi"]))];
+    for path in grid {
+        columns.push(f64s(path.to_string(), "", &|r| num(&r["grid"][path])));
+    }
+    columns.push(f64s("speed_m_s".into(), "m/s", &|r| num(&r["speed_m_s"])));
+    columns.push(f64s("phase_lag".into(), "", &|r| num(&r["phase_lag"])));
+    columns.push(Column {
+        name: "fallen".into(),
+        unit: "",
+        data: Data::Bool(
+            runs.iter()
+                .map(|r| r["fallen"].as_bool().unwrap_or(false))
+                .collect(),
+        ),
+    });
+    columns.push(f64s("fall_time_s".into(), "s", &|r| num(&r["fall_time_s"])));
+    for leg in felis_sim::LEGS {
+        columns.push(Column {
+            name: format!("{leg}/steps"),
+            unit: "",
+            data: Data::U64(
+                runs.iter()
+                    .map(|r| r["legs"][leg]["steps"].as_u64().unwrap_or(0))
+                    .collect(),
+            ),
+        });
+        for (fig, unit) in LEG_FIGURES {
+            columns.push(f64s(format!("{leg}/{fig}"), unit, &|r| {
+                num(&r["legs"][leg][fig])
+            }));
+            columns.push(f64s(format!("{leg}/{fig}_sd"), unit, &|r| {
+                num(&r["legs"][leg]["sd"][fig])
+            }));
+        }
+    }
+    Table {
+        columns,
+        metadata: Vec::new(),
+    }
 }
 
 /// `felis sweep --executor slurm`: one `felis run` task per point; each run's JSON is
@@ -152,6 +293,14 @@ fn sweep_on_cluster(
         }
         Ok(v)
     })?;
+    let runs: Vec<Value> = runs
+        .into_iter()
+        .zip(points)
+        .map(|(mut v, (_, set))| {
+            add_grid(&mut v, set, &a.grid);
+            v
+        })
+        .collect();
     if a.lines {
         for r in &runs {
             println!("{}", serde_json::to_string(r)?);
@@ -159,5 +308,5 @@ fn sweep_on_cluster(
     } else {
         println!("{}", serde_json::to_string_pretty(&runs)?);
     }
-    Ok(())
+    write_results(a, &runs)
 }

@@ -3,6 +3,99 @@
 
 use felis_sim::{sim::LegObs, Phase, JOINTS, MUSCLES, SYNERGIES};
 
+/// The traces' default rate: 5 ms, 20 steps of the default 0.25 ms.
+pub const DEFAULT_TRACE_HZ: f64 = 200.0;
+
+/// What the traces hold and how often, the same options wherever traces are made: the
+/// trace table of `felis run --trace` and `felis record --trace`, and the Rerun traces of
+/// `felis record` and `felis serve`.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct Tracing {
+    /// Trace rows per simulated second. Rows fall at t = 0, 1/HZ, 2/HZ, ..., so 1/HZ must
+    /// be a whole number of time steps (the default: 20 steps of 0.25 ms).
+    #[arg(long = "trace-hz", value_name = "HZ", default_value_t = DEFAULT_TRACE_HZ)]
+    pub hz: f64,
+    /// Which neurons the traces hold: `npg` (each leg's 14 NPG neurons) or `all` (every
+    /// neuron of both controllers: NPG, MOSS, PFCM and the motor neurons).
+    #[arg(long, value_enum, default_value_t)]
+    pub neurons: Neurons,
+}
+
+impl Default for Tracing {
+    fn default() -> Self {
+        Self {
+            hz: DEFAULT_TRACE_HZ,
+            neurons: Neurons::Npg,
+        }
+    }
+}
+
+impl Tracing {
+    /// The rate checked against the time step `dt` (s): evenly spaced rows need a whole
+    /// number of steps between them.
+    pub fn check(&self, dt: f64) -> anyhow::Result<()> {
+        let steps = 1.0 / (self.hz * dt);
+        if !(self.hz.is_finite() && self.hz > 0.0 && steps >= 1.0 - 1e-9) {
+            anyhow::bail!(
+                "--trace-hz {}: must be > 0 and at most the step rate, {} Hz",
+                self.hz,
+                1.0 / dt
+            );
+        }
+        if (steps - steps.round()).abs() > 1e-6 * steps {
+            anyhow::bail!(
+                "--trace-hz {}: 1/{} s is not a whole number of {} ms steps, so rows would be unevenly spaced; use a rate that divides {} Hz",
+                self.hz,
+                self.hz,
+                dt * 1e3,
+                1.0 / dt
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Which neurons are traced: the NPG's (light, the default) or every neuron of both
+/// controllers (NPG, MOSS, PFCM, motor neurons).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Neurons {
+    #[default]
+    Npg,
+    All,
+}
+
+/// Samples at t = 0, P, 2P, ... of simulated time: due at the first step at or after each
+/// multiple of the period P (one sample per multiple, however long a gap between calls).
+pub struct Every {
+    period_s: f64,
+    next: u64,
+}
+
+impl Every {
+    pub fn new(hz: f64) -> Self {
+        Every {
+            period_s: 1.0 / hz,
+            next: 0,
+        }
+    }
+
+    /// Whether a sample is due at `t`; if so, the next is due at the following multiple.
+    pub fn due(&mut self, t: f64) -> bool {
+        // A multiple computed, not summed, so that no drift builds up over a long run.
+        let t = t + 1e-9;
+        if t < self.next as f64 * self.period_s {
+            return false;
+        }
+        self.next = (t / self.period_s).floor() as u64 + 1;
+        true
+    }
+
+    /// Due again from t = 0 (a new run).
+    pub fn restart(&mut self) {
+        self.next = 0;
+    }
+}
+
 /// A per-leg group of series: its path under the leg, the series' labels, their unit
 /// ("" for a pure number), the values, and where its colours start in the palette
 /// (entities sharing a plot start at different places).

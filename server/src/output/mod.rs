@@ -24,19 +24,59 @@ pub fn write_whole(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Resu
     done
 }
 
-/// The progress of runs in simulated seconds, on stderr (hidden if `hidden`): one bar for
-/// every command that runs many simulations (`sweep`, `report`, `accept`).
+/// The progress of runs in simulated seconds, on stderr (hidden if `hidden`, and by
+/// indicatif when stderr is not a terminal): one bar for every command that runs
+/// simulations for more than a few seconds (`run`, `record`, `sweep`, `report`).
 pub fn simulated_seconds_bar(total_s: f64, hidden: bool) -> indicatif::ProgressBar {
+    bar(
+        total_s.ceil() as u64,
+        hidden,
+        "{bar:40} {pos}/{len} simulated s ({eta} left)",
+    )
+}
+
+/// The progress of many tasks (runs, scan branches), named `what`, on stderr as
+/// [`simulated_seconds_bar`]: `accept`, `robustness`, `bench --convergence`.
+pub fn tasks_bar(what: &str, tasks: usize) -> indicatif::ProgressBar {
+    let b = bar(
+        tasks as u64,
+        false,
+        "{msg:>12} {bar:40} {pos}/{len} ({eta} left)",
+    );
+    b.set_message(what.to_string());
+    b
+}
+
+fn bar(len: u64, hidden: bool, template: &str) -> indicatif::ProgressBar {
     let bar = if hidden {
         indicatif::ProgressBar::hidden()
     } else {
-        indicatif::ProgressBar::new(total_s.ceil() as u64)
+        indicatif::ProgressBar::new(len)
     };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} simulated s ({eta} left)")
-            .expect("valid template"),
-    );
+    bar.set_style(indicatif::ProgressStyle::with_template(template).expect("valid template"));
     bar
+}
+
+/// One run's whole simulated seconds, counted into a bar that may be shared by runs in
+/// parallel.
+pub struct Seconds<'a> {
+    bar: &'a indicatif::ProgressBar,
+    counted: u64,
+}
+
+impl<'a> Seconds<'a> {
+    pub fn of(bar: &'a indicatif::ProgressBar) -> Self {
+        Seconds { bar, counted: 0 }
+    }
+
+    /// After a step at simulated time `t` (s).
+    pub fn tick(&mut self, t: f64) {
+        let whole = t as u64;
+        if whole > self.counted {
+            self.bar.inc(whole - self.counted);
+            self.counted = whole;
+        }
+    }
 }
 
 #[cfg(test)]

@@ -4,7 +4,7 @@
 //! (default 200 Hz). Series names and colours are logged once, as static data.
 
 use crate::output::blueprint::{self, Pane};
-use crate::output::channels::{neuron_groups, CHANNELS};
+use crate::output::channels::{neuron_groups, Every, Neurons, Tracing, CHANNELS};
 use felis_sim::LEGS;
 use felis_sim::{Event, Push, Simulation};
 use rerun::blueprint::components::ContainerKind;
@@ -15,7 +15,6 @@ pub const TIMELINE: &str = "sim_time";
 pub const STEP_TIMELINE: &str = "step";
 /// Stick-figure rate (Hz of simulated time).
 pub const FIGURE_HZ: f64 = 60.0;
-pub const DEFAULT_TRACE_HZ: f64 = 200.0;
 
 /// Left leg blue, right leg red, trunk dark gold: legible on the viewer's light and dark
 /// themes alike.
@@ -48,37 +47,6 @@ fn rgb(c: [u8; 3]) -> Color {
     Color::from_rgb(c[0], c[1], c[2])
 }
 
-/// What the traces hold and how often: `--trace-hz` and `--trace` of `felis record` and
-/// `felis serve`.
-#[derive(clap::Args, Debug, Clone, Copy)]
-pub struct Tracing {
-    /// Rate of the neuron, muscle and joint traces (Hz of simulated time).
-    #[arg(long = "trace-hz", default_value_t = DEFAULT_TRACE_HZ)]
-    pub hz: f64,
-    /// Which neurons to trace: `npg` (each leg's 14 NPG neurons) or `all` (every neuron
-    /// of both controllers: NPG, MOSS, PFCM and the motor neurons).
-    #[arg(long = "trace", value_enum, default_value_t)]
-    pub neurons: Trace,
-}
-
-impl Default for Tracing {
-    fn default() -> Self {
-        Self {
-            hz: DEFAULT_TRACE_HZ,
-            neurons: Trace::Npg,
-        }
-    }
-}
-
-/// Which neurons are traced: the NPG's (light, the default) or every neuron of both
-/// controllers (NPG, MOSS, PFCM, motor neurons).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Trace {
-    #[default]
-    Npg,
-    All,
-}
-
 /// Per-step gait figures, one point per completed step.
 const GAIT_SERIES: [&str; 6] = [
     "stance (s)",
@@ -98,10 +66,8 @@ pub struct About {
 
 pub struct Logger {
     rec: RecordingStream,
-    figure_dt: f64,
-    trace_dt: f64,
-    next_figure: f64,
-    next_trace: f64,
+    figure: Every,
+    trace: Every,
     /// The traced neurons: entity path (`left/npg`, ...) and indices into the
     /// observation's neuron vector.
     neurons: Vec<(String, Vec<usize>)>,
@@ -210,7 +176,7 @@ impl Logger {
     ) -> rerun::RecordingStreamResult<Self> {
         describe_recording(&rec, params, about)?;
         rec.log_static(WORLD, &rerun::Transform3D::from_scale([1.0f32, -1.0, 1.0]))?;
-        let groups = neuron_groups(neurons, tracing.neurons == Trace::All);
+        let groups = neuron_groups(neurons, tracing.neurons == Neurons::All);
         for g in &groups {
             styled(&rec, &g.path, &g.series, 0)?;
         }
@@ -250,10 +216,8 @@ impl Logger {
         blueprint::send(&rec, &layout(), TIMELINE)?;
         Ok(Self {
             rec,
-            figure_dt: 1.0 / FIGURE_HZ,
-            trace_dt: 1.0 / tracing.hz.clamp(1.0, 2000.0),
-            next_figure: 0.0,
-            next_trace: 0.0,
+            figure: Every::new(FIGURE_HZ),
+            trace: Every::new(tracing.hz),
             neurons: groups.into_iter().map(|g| (g.path, g.indices)).collect(),
             clear_arrow_at: None,
         })
@@ -263,8 +227,8 @@ impl Logger {
     /// and the figure and traces due from its start.
     pub fn restart(&mut self, sim: &Simulation, about: &About) {
         let _ = describe_recording(&self.rec, sim.params(), about);
-        self.next_figure = 0.0;
-        self.next_trace = 0.0;
+        self.figure.restart();
+        self.trace.restart();
         self.clear_arrow_at = None;
     }
 
@@ -332,23 +296,17 @@ impl Logger {
                 }
             }
         }
-        let figure = t + 1e-9 >= self.next_figure;
-        let trace = t + 1e-9 >= self.next_trace;
+        let figure = self.figure.due(t);
+        let trace = self.trace.due(t);
         if !(figure || trace) {
             return;
         }
         let o = sim.observe();
         self.at(t, step);
         if figure {
-            self.next_figure += self.figure_dt
-                * ((t - self.next_figure) / self.figure_dt).floor().max(0.0)
-                + self.figure_dt;
             self.log_figure(&o);
         }
         if trace {
-            self.next_trace += self.trace_dt
-                * ((t - self.next_trace) / self.trace_dt).floor().max(0.0)
-                + self.trace_dt;
             for (path, idx) in &self.neurons {
                 let v: Vec<f64> = idx.iter().map(|&i| o.neurons[i]).collect();
                 let _ = self.rec.log(path.as_str(), &rerun::Scalars::new(v));
@@ -506,7 +464,7 @@ pub fn layout() -> Pane {
             &["gait"],
         ),
         (
-            "other neurons (--trace all): MOSS, PFCM, MN, inputs",
+            "other neurons (--neurons all): MOSS, PFCM, MN, inputs",
             &["moss", "pfcm", "mn", "inputs"],
         ),
     ];

@@ -2,7 +2,7 @@
 //! units, written as CSV or Parquet by the file's extension. Columns are the Rerun
 //! traces' channels (`channels::CHANNELS`), so both outputs hold the same series.
 
-use crate::output::channels::{neuron_groups, neuron_name, CHANNELS};
+use crate::output::channels::{neuron_groups, neuron_name, Every, Neurons, Tracing, CHANNELS};
 use anyhow::{bail, Context, Result};
 use felis_sim::Simulation;
 use felis_sim::LEGS;
@@ -18,10 +18,12 @@ pub struct Column {
 pub enum Data {
     F64(Vec<f64>),
     U64(Vec<u64>),
+    Bool(Vec<bool>),
     Text(Vec<String>),
 }
 
-/// Columns of equal length, and key-value metadata (Parquet only: CSV has no place for it).
+/// Columns of equal length, and key-value metadata: in a Parquet file's schema, and for a
+/// CSV file in its sidecar `FILE.csv.json` with each column's unit (CSV has no place).
 #[derive(Default)]
 pub struct Table {
     pub columns: Vec<Column>,
@@ -33,22 +35,57 @@ impl Table {
         self.columns.first().map_or(0, |c| match &c.data {
             Data::F64(v) => v.len(),
             Data::U64(v) => v.len(),
+            Data::Bool(v) => v.len(),
             Data::Text(v) => v.len(),
         })
     }
 
-    /// Write as CSV (`.csv`) or Parquet (`.parquet`, each field's unit in its metadata).
+    /// The CSV's sidecar: each column's name and unit, and the metadata (the provenance
+    /// as JSON, not as a string of it).
+    fn sidecar(&self) -> serde_json::Value {
+        let columns: Vec<serde_json::Value> = self
+            .columns
+            .iter()
+            .map(|c| serde_json::json!({"name": c.name, "unit": c.unit}))
+            .collect();
+        let metadata: serde_json::Map<String, serde_json::Value> = self
+            .metadata
+            .iter()
+            .map(|(k, v)| {
+                let v = serde_json::from_str(v).unwrap_or_else(|_| v.clone().into());
+                (k.clone(), v)
+            })
+            .collect();
+        serde_json::json!({"columns": columns, "metadata": metadata})
+    }
+
+    /// Write as CSV (`.csv`, with its sidecar) or Parquet (`.parquet`, each field's unit
+    /// in its metadata).
     pub fn write(&self, path: &std::path::Path) -> Result<()> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
-        let write = match path.extension().and_then(|e| e.to_str()) {
-            Some("csv") => Self::write_csv,
-            Some("parquet") => Self::write_parquet,
+        let csv = match path.extension().and_then(|e| e.to_str()) {
+            Some("csv") => true,
+            Some("parquet") => false,
             _ => bail!("{}: a table is a .csv or a .parquet file", path.display()),
         };
-        crate::output::write_whole(path, |tmp| write(self, tmp))
-            .with_context(|| format!("writing {}", path.display()))
+        let write = |tmp: &std::path::Path| {
+            if csv {
+                self.write_csv(tmp)
+            } else {
+                self.write_parquet(tmp)
+            }
+        };
+        crate::output::write_whole(path, write)
+            .with_context(|| format!("writing {}", path.display()))?;
+        if csv {
+            let side = sidecar_path(path);
+            let text = serde_json::to_string_pretty(&self.sidecar())?;
+            crate::output::write_whole(&side, |tmp| Ok(std::fs::write(tmp, text)?))
+                .with_context(|| format!("writing {}", side.display()))?;
+        }
+        Ok(())
     }
 
     fn write_csv(&self, path: &std::path::Path) -> Result<()> {
@@ -64,6 +101,7 @@ impl Table {
                     // Shortest text that reads back to the same number.
                     Data::F64(v) => format!("{}", v[r]),
                     Data::U64(v) => v[r].to_string(),
+                    Data::Bool(v) => v[r].to_string(),
                     Data::Text(v) => v[r].clone(),
                 })
                 .collect();
@@ -74,7 +112,9 @@ impl Table {
     }
 
     fn write_parquet(&self, path: &std::path::Path) -> Result<()> {
-        use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+        use arrow_array::{
+            ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt64Array,
+        };
         use arrow_schema::{DataType, Field, Schema};
         let fields: Vec<Field> = self
             .columns
@@ -83,6 +123,7 @@ impl Table {
                 let ty = match c.data {
                     Data::F64(_) => DataType::Float64,
                     Data::U64(_) => DataType::UInt64,
+                    Data::Bool(_) => DataType::Boolean,
                     Data::Text(_) => DataType::Utf8,
                 };
                 Field::new(&c.name, ty, false).with_metadata(
@@ -99,6 +140,7 @@ impl Table {
                 match &c.data {
                     Data::F64(v) => Arc::new(Float64Array::from(v.clone())),
                     Data::U64(v) => Arc::new(UInt64Array::from(v.clone())),
+                    Data::Bool(v) => Arc::new(BooleanArray::from(v.clone())),
                     Data::Text(v) => Arc::new(StringArray::from(v.clone())),
                 }
             })
@@ -116,12 +158,18 @@ impl Table {
     }
 }
 
-/// The time series of a run, sampled at a rate of simulated time: time, step, Psi, the
-/// support, every per-leg channel of `CHANNELS` (columns `LEG/PATH/LABEL`), and
-/// optionally every neuron (`neuron/NAME`).
+/// The sidecar of a CSV table: `FILE.csv.json` beside `FILE.csv`.
+pub fn sidecar_path(csv: &std::path::Path) -> std::path::PathBuf {
+    let mut name = csv.file_name().unwrap_or_default().to_os_string();
+    name.push(".json");
+    csv.with_file_name(name)
+}
+
+/// The time series of a run, sampled at a rate of simulated time from t = 0: time, step,
+/// Psi, the support, every per-leg channel of `CHANNELS` (columns `LEG/PATH/LABEL`), and
+/// the traced neurons (`neuron/NAME`).
 pub struct Trace {
-    every_s: f64,
-    next: f64,
+    every: Every,
     /// Indices of the traced neurons, in column order.
     neurons: Vec<usize>,
     table: Table,
@@ -160,20 +208,15 @@ fn trace_columns(neurons: &[String]) -> Vec<Column> {
 }
 
 impl Trace {
-    /// With `neurons`, every neuron, in the order of `channels::neuron_groups` (the
-    /// recording's).
-    pub fn new(sim: &Simulation, hz: f64, neurons: bool) -> Self {
+    /// At `tracing`'s rate, with its neurons in the order of `channels::neuron_groups`
+    /// (a recording's).
+    pub fn new(sim: &Simulation, tracing: Tracing) -> Self {
         let names = sim.neuron_names();
-        let groups = if neurons {
-            neuron_groups(names, true)
-        } else {
-            Vec::new()
-        };
+        let groups = neuron_groups(names, tracing.neurons == Neurons::All);
         let neurons: Vec<usize> = groups.iter().flat_map(|g| g.indices.clone()).collect();
         let named: Vec<String> = neurons.iter().map(|&i| names[i].clone()).collect();
         Trace {
-            every_s: 1.0 / hz,
-            next: 0.0,
+            every: Every::new(tracing.hz),
             neurons,
             table: Table {
                 columns: trace_columns(&named),
@@ -184,10 +227,9 @@ impl Trace {
 
     /// After a step: a row if one is due.
     pub fn sample(&mut self, sim: &Simulation) {
-        if sim.time() + 1e-9 < self.next {
+        if !self.every.due(sim.time()) {
             return;
         }
-        self.next += self.every_s;
         let o = sim.observe();
         let mut values = vec![o.t, o.psi, o.support.x, o.support_speed];
         for l in &o.legs {
@@ -201,7 +243,7 @@ impl Trace {
             match &mut c.data {
                 Data::U64(v) => v.push(o.step),
                 Data::F64(v) => v.push(values.next().expect("a value per column")),
-                Data::Text(_) => unreachable!("a trace has no text column"),
+                Data::Bool(_) | Data::Text(_) => unreachable!("a trace has only numbers"),
             }
         }
     }
@@ -211,8 +253,9 @@ impl Trace {
     }
 }
 
-/// The steps of a run: one row per completed step of each leg, in order of start.
-pub fn steps(sim: &Simulation) -> Table {
+/// The steps of a run: one row per completed step of each leg, in order of start; those
+/// that started before `warmup_s` are marked `warmup` (the run's figures leave them out).
+pub fn steps(sim: &Simulation, warmup_s: f64) -> Table {
     let g = sim.gait();
     let mut rows: Vec<(usize, felis_sim::Step)> = (0..2)
         .flat_map(|l| g.steps(l).iter().map(move |s| (l, *s)))
@@ -232,6 +275,12 @@ pub fn steps(sim: &Simulation) -> Table {
                 data: Data::Text(rows.iter().map(|r| LEGS[r.0].to_string()).collect()),
             },
             col("t_start", "s", &|r| r.1.t_start),
+            Column {
+                name: "warmup".into(),
+                unit: "",
+                // The rule of `Gait::summary`: a step counts if it starts at or after t0.
+                data: Data::Bool(rows.iter().map(|r| r.1.t_start < warmup_s).collect()),
+            },
             col("stance", "s", &|r| r.1.figures.stance_s),
             col("swing", "s", &|r| r.1.figures.swing_s),
             col("period", "s", &|r| r.1.figures.period_s),
@@ -310,7 +359,7 @@ pub fn from_recording(path: &std::path::Path) -> Result<Table> {
                     (Data::F64(v), 0) => v.push(ts.value(row) as f64 * 1e-9),
                     (Data::U64(v), _) => v.push(steps.value(row) as u64),
                     (Data::F64(v), _) => v.push(values.next().expect("a value per column")),
-                    (Data::Text(_), _) => unreachable!("a trace has no text column"),
+                    (Data::Bool(_) | Data::Text(_), _) => unreachable!("a trace has only numbers"),
                 }
             }
         }
@@ -421,6 +470,50 @@ fn trace_positions(
         })
         .collect::<Result<_, _>>()?;
     Ok((t_col, step_col, cols))
+}
+
+/// A text property of a recording (`rerun_log::describe_recording`): `field` of the
+/// `__properties/ENTITY` entity, as `params`' `name` and `hash`.
+pub fn recording_property(path: &std::path::Path, entity: &str, field: &str) -> Result<String> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::Array;
+    use rerun::dataframe::external::re_chunk_store::ColumnDescriptor;
+    use rerun::dataframe::{
+        ChunkStoreConfig, EntityPath, QueryEngine, QueryExpression, StoreKind, ViewContentsSelector,
+    };
+    let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, path)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let missing = || anyhow::anyhow!("{}: no property {entity}.{field}", path.display());
+    let engine = engines
+        .iter()
+        .find(|(id, _)| id.kind() == StoreKind::Recording)
+        .map(|(_, e)| e)
+        .ok_or_else(missing)?;
+    let contents = [(
+        EntityPath::parse_forgiving(&format!("__properties/{entity}")),
+        None,
+    )];
+    // No index: the static data alone, one row.
+    let mut handle = engine.query(QueryExpression {
+        view_contents: Some(ViewContentsSelector(contents.into_iter().collect())),
+        ..Default::default()
+    });
+    let column = handle
+        .selected_contents()
+        .iter()
+        .find_map(|(i, d)| match d {
+            ColumnDescriptor::Component(c) if c.component.as_str().ends_with(field) => Some(*i),
+            _ => None,
+        })
+        .ok_or_else(missing)?;
+    let row = handle.next_row().ok_or_else(missing)?;
+    let list = row[column].as_list::<i32>();
+    if list.is_empty() || list.is_null(0) {
+        return Err(missing());
+    }
+    let v = list.value(0);
+    let v = v.as_string::<i32>();
+    Ok(v.value(0).to_string())
 }
 
 /// The static series names of a plotted entity (`SeriesLines:names`), as logged by

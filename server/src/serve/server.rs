@@ -36,7 +36,7 @@ pub struct ServeArgs {
     #[arg(long, default_value = "recordings")]
     pub recordings_dir: std::path::PathBuf,
     #[command(flatten)]
-    pub tracing: rerun_log::Tracing,
+    pub tracing: crate::output::channels::Tracing,
     /// Bearer token for mutating requests and the stream (at least 16 characters).
     /// Required to bind to an address other than loopback.
     #[arg(long, env = "FELIS_TOKEN", hide_env_values = true)]
@@ -88,6 +88,7 @@ pub fn main(a: ServeArgs) -> Result<()> {
     if !felis_sim::sim::psi_ok(a.psi) {
         bail!("--psi must be in [0, 1]");
     }
+    a.tracing.check(params.sim.dt_ms.value * 1e-3)?;
     let rate = match a.rate.parse::<f64>() {
         Ok(x) => api::parse_rate(&json!(x)),
         Err(_) => api::parse_rate(&json!(a.rate)),

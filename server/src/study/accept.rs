@@ -28,10 +28,16 @@ pub fn push_scan(
         .iter()
         .map(|&p| cases.iter().copied().filter(|c| c.psi == p).collect())
         .collect();
+    // A walk per Psi, then a case per push.
+    let bar = crate::output::tasks_bar("pushes", psis.len() + cases.len());
     let branches: Vec<Option<Vec<rb::PushBranch>>> = psis
         .par_iter()
         .zip(&per_psi)
-        .map(|(&p, at)| rb::push_branches(params, dt, p, at, settle_s))
+        .map(|(&p, at)| {
+            let b = rb::push_branches(params, dt, p, at, settle_s);
+            bar.inc(1);
+            b
+        })
         .collect::<Result<_, _>>()?;
     // Back in the order of `cases` (grouped by Psi, as push_cases makes them).
     let results = branches
@@ -43,8 +49,13 @@ pub fn push_scan(
         })
         .collect::<Vec<_>>()
         .into_par_iter()
-        .map(|b| b.map(rb::PushBranch::finish))
+        .map(|b| {
+            let r = b.map(rb::PushBranch::finish);
+            bar.inc(1);
+            r
+        })
         .collect();
+    bar.finish_and_clear();
     Ok((cases, results))
 }
 
@@ -60,20 +71,33 @@ pub fn psi_steps(
     hold: f64,
     phases: usize,
 ) -> Result<Vec<rb::PsiStepResult>> {
+    // A walk per first value, then a case per step (counted once the walks made them).
+    let bar = crate::output::tasks_bar("Psi steps", levels.len());
     let branches: Vec<Vec<rb::PsiStepBranch>> = levels
         .par_iter()
         .map(|&a| {
             let tos: Vec<f64> = levels.iter().copied().filter(|&b| b != a).collect();
-            rb::psi_step_branches(params, dt, a, &tos, t_step, hold, phases)
+            let b = rb::psi_step_branches(params, dt, a, &tos, t_step, hold, phases);
+            if let Ok(b) = &b {
+                bar.inc_length(b.len() as u64);
+            }
+            bar.inc(1);
+            b
         })
         .collect::<Result<_, _>>()?;
-    Ok(branches
+    let results = branches
         .into_iter()
         .flatten()
         .collect::<Vec<_>>()
         .into_par_iter()
-        .map(rb::PsiStepBranch::finish)
-        .collect())
+        .map(|b| {
+            let r = b.finish();
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    Ok(results)
 }
 
 /// One check: what was asked, what was measured, and whether it holds.
@@ -171,10 +195,16 @@ impl Runs {
             jobs.push((psi, Some(dt / 2.0), Leg::Left));
             jobs.push((psi, None, Leg::Right));
         }
+        let bar = crate::output::tasks_bar("runs", jobs.len());
         let runs = jobs
             .par_iter()
-            .map(|&(psi, dt, leg)| run(params, dt, psi, leg))
+            .map(|&(psi, dt, leg)| {
+                let r = run(params, dt, psi, leg);
+                bar.inc(1);
+                r
+            })
             .collect::<Result<_>>()?;
+        bar.finish_and_clear();
         Ok(Self { jobs, runs, dt })
     }
 

@@ -5,12 +5,33 @@ use crate::gait::{LegSummary, StepFigures};
 use crate::sim::Simulation;
 use serde::Serialize;
 
-/// Gait figures over one window of a run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Gait figures over one window of a run. A window in which neither leg completed a step
+/// has no gait: its speed is null in JSON, as are the legs' means ([`LegSummary`]).
+#[cfg_attr(feature = "schema", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Figures {
+    /// The support's mean speed over the window (m/s); null without steps.
+    #[cfg_attr(feature = "schema", schema(value_type = Option<f64>))]
     pub speed_m_s: f64,
     pub phase_lag: Option<f64>,
     pub legs: Legs<LegSummary>,
+}
+
+impl Serialize for Figures {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        struct Json<'a> {
+            speed_m_s: Option<f64>,
+            phase_lag: Option<f64>,
+            legs: &'a Legs<LegSummary>,
+        }
+        Json {
+            speed_m_s: self.stepped().then_some(self.speed_m_s),
+            phase_lag: self.phase_lag,
+            legs: &self.legs,
+        }
+        .serialize(s)
+    }
 }
 
 /// How far one run's gait figures are from a reference run's: each a fraction. Speed,
@@ -54,6 +75,11 @@ impl Deviation {
 }
 
 impl Figures {
+    /// Whether either leg completed a step in the window: a gait to measure.
+    pub fn stepped(&self) -> bool {
+        self.legs.left.steps > 0 || self.legs.right.steps > 0
+    }
+
     /// A step figure averaged over the two legs. A leg without steps has all-zero means
     /// (`LegSummary::default`) and counts as 0 here: see [`Self::stepped_mean_of_legs`].
     pub fn mean_of_legs(&self, f: impl Fn(&StepFigures) -> f64) -> f64 {

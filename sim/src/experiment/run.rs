@@ -28,6 +28,9 @@ pub struct Report {
     pub steps_simulated: u64,
     #[serde(flatten)]
     pub figures: Figures,
+    /// Why the figures are null, when no leg completed a step after the warm-up.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub no_figures: Option<String>,
     /// Joint-limit shares and muscle loads over the same window as the figures.
     pub mechanics: crate::mechanics::MechanicsReport,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -87,29 +90,38 @@ impl Run {
                 self.sim.start_mechanics();
                 self.measuring = true;
             }
-            while self.next < self.timeline.len()
-                && self.timeline[self.next].t_s <= self.sim.time() + 0.5 * dt
-            {
-                // Validated when the protocol was made; an invalid input is ignored.
-                let _ = self.sim.apply(&self.timeline[self.next].input);
-                self.next += 1;
-            }
+            self.apply_due();
             let events = self.sim.step().to_vec();
             on_step(&self.sim, &events);
+        }
+    }
+
+    /// Apply the timeline's inputs due by the coming step.
+    fn apply_due(&mut self) {
+        let due = self.sim.time() + 0.5 * self.sim.dt();
+        while self.next < self.timeline.len() && self.timeline[self.next].t_s <= due {
+            // Validated when the protocol was made; an invalid input is ignored.
+            let _ = self.sim.apply(&self.timeline[self.next].input);
+            self.next += 1;
         }
     }
 }
 
 /// Run a protocol to its end (or a fall). `on_step` sees the simulation and the step's
-/// events after every step (for progress, logging or traces).
+/// events at t = 0 (the initial state, with the inputs due at 0 applied, and no events)
+/// and after every step (for progress, logging or traces).
 pub fn run(
     params: ParamSet,
     dt: Option<f64>,
     protocol: &Protocol,
-    on_step: impl FnMut(&Simulation, &[crate::Event]),
+    mut on_step: impl FnMut(&Simulation, &[crate::Event]),
 ) -> Result<(Simulation, Report), ParamError> {
     let name = params.name.clone();
     let mut run = Run::start(params, dt, protocol)?;
+    // The same inputs at the same state as the first step would apply them: nothing
+    // changes but that a trace gets its t = 0 row.
+    run.apply_due();
+    on_step(&run.sim, &[]);
     run.advance(protocol.duration_s, on_step);
     let sim = run.sim;
     let dt = sim.dt();
@@ -140,6 +152,16 @@ pub fn run(
             })
             .collect()
     });
+    let window = protocol.warmup_s.min(end);
+    let figures = figures(&sim, window, end);
+    let no_figures = (!figures.stepped()).then(|| match fall_time_s {
+        Some(t) => format!(
+            "no step of either leg completed between the warm-up ({window} s) and the fall at {t:.3} s"
+        ),
+        None => format!(
+            "no step of either leg started and ended between the warm-up ({window} s) and the end ({end:.3} s)"
+        ),
+    });
     let report = Report {
         psi: protocol.psi_schedule[0].1,
         duration_s: protocol.duration_s,
@@ -149,7 +171,8 @@ pub fn run(
         fall_time_s,
         fall_reason,
         steps_simulated: sim.step_count(),
-        figures: figures(&sim, protocol.warmup_s.min(end), end),
+        figures,
+        no_figures,
         mechanics: sim.mechanics(),
         segments,
     };

@@ -6,15 +6,15 @@
 use felis_sim::experiment::{self, Experiment, Legs, ParamsSource, Protocol, TimedInput};
 use felis_sim::sim::InputError;
 use felis_sim::{
-    Event, Input, Leg, LegSummary, ParamSet, Phase, Push, Simulation, Status, Step, MUSCLES,
-    SYNERGIES,
+    Event, Input, Leg, ParamSet, Phase, Push, Simulation, Status, Step, MUSCLES, SYNERGIES,
 };
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
 
-use crate::output::rerun_log::{self, About, Logger, Tracing};
+use crate::output::channels::Tracing;
+use crate::output::rerun_log::{self, About, Logger};
 use crate::serve::bounds;
 use rerun::external::re_log;
 

@@ -66,12 +66,7 @@ pub(super) fn snapshot(lp: &Loop) -> Snapshot {
         metrics: Metrics {
             t: o.t,
             since_s: metrics_since(o.t),
-            speed_m_s: f.speed_m_s,
-            phase_lag: f.phase_lag,
-            legs: Legs {
-                left: f.legs.left,
-                right: f.legs.right,
-            },
+            figures: f,
             recent: Legs {
                 left: recent(0),
                 right: recent(1),
@@ -607,10 +602,7 @@ mod tests {
             serde_json::to_string(&lp.sim.observe()).unwrap()
         );
         let live = lp.snapshot().metrics;
-        assert_eq!(report.figures.speed_m_s, live.speed_m_s);
-        assert_eq!(report.figures.phase_lag, live.phase_lag);
-        assert_eq!(report.figures.legs.left, live.legs.left);
-        assert_eq!(report.figures.legs.right, live.legs.right);
+        assert_eq!(report.figures, live.figures);
     }
 
     #[test]

@@ -102,12 +102,12 @@ pub struct Perturbation {
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Metrics {
     pub t: f64,
-    /// Figures over the whole run after the first 2 s (from the start until the run is
-    /// longer than that).
+    /// Figures over the whole run after the warm-up of `felis run` (from the start until
+    /// the run is longer than that).
     pub since_s: f64,
-    pub speed_m_s: f64,
-    pub phase_lag: Option<f64>,
-    pub legs: Legs<LegSummary>,
+    /// Speed, lag and each leg's means and SDs: null without steps, as in `felis run`.
+    #[serde(flatten)]
+    pub figures: felis_sim::experiment::Figures,
     /// The last few completed steps of each leg.
     pub recent: Legs<Vec<Step>>,
     /// Joint-limit shares and muscle loads since the run began.

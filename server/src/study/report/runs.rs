@@ -45,7 +45,7 @@ impl Trace {
                     .expect("every NPG neuron is named")
             })
             .collect();
-        let mut next = 0.0;
+        let mut every = crate::output::channels::Every::new(TRACE_HZ);
         let record = move |tr: &mut Trace, sim: &Simulation, events: &[Event]| {
             for e in events {
                 match *e {
@@ -54,10 +54,9 @@ impl Trace {
                     _ => {}
                 }
             }
-            if sim.time() + 1e-9 < next {
+            if !every.due(sim.time()) {
                 return;
             }
-            next += 1.0 / TRACE_HZ;
             let o = sim.observe();
             tr.t.push(o.t);
             tr.psi.push(o.psi);
@@ -114,13 +113,10 @@ pub fn run_all(jobs: &[(ParamSet, Option<f64>, Protocol)], quiet: bool) -> Resul
         .map(|(params, dt, protocol)| {
             let names = felis_sim::sim::neuron_names(params)?;
             let (mut trace, mut record) = Trace::recorder(&names);
-            let mut last = 0.0;
+            let mut seconds = crate::output::Seconds::of(&bar);
             let (sim, report) = experiment::run(params.clone(), *dt, protocol, |sim, ev| {
                 record(&mut trace, sim, ev);
-                if sim.time() - last >= 1.0 {
-                    last = sim.time();
-                    bar.inc(1);
-                }
+                seconds.tick(sim.time());
             })?;
             Ok(Run {
                 protocol: protocol.clone(),

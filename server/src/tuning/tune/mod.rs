@@ -38,6 +38,7 @@ pub struct TuneArgs {
     /// evaluated once more each).
     #[arg(long, required_unless_present = "evaluate")]
     pub budget: Option<usize>,
+    /// The search's random seed: the same space, seed and budget give the same search.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Output parameter set, e.g. docs/searches/NAME.json (NAME.report.json and .md beside it,
