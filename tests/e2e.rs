@@ -440,6 +440,8 @@ fn sigterm_while_recording_leaves_a_valid_file() {
         "2",
         "--rerun-port",
         &port,
+        "--viewer-port",
+        "0",
         "--record",
         "killed",
         "--recordings-dir",
@@ -1438,31 +1440,68 @@ fn a_grid_sweep_runs_every_point_and_equals_single_runs() {
 /// holder (another Felis server, or another program), nothing printed before it.
 #[test]
 fn a_taken_port_is_named_with_its_holder() {
-    let srv = Server::start(&["--rerun-port", "0"]);
+    // A Felis server with a Rerun stream, and a port this test holds itself.
+    let rerun_port = free_port();
+    let srv = Server::start(&[
+        "--rerun-port",
+        &rerun_port.to_string(),
+        "--viewer-port",
+        "0",
+    ]);
     let other = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let other = other.local_addr().unwrap().to_string();
+    let other_port = other.local_addr().unwrap().port();
+    let other_addr = format!("127.0.0.1:{other_port}");
+    let this = format!("(pid {})", std::process::id());
     let felis_addr = srv.base.strip_prefix("http://").unwrap().to_string();
-    for (addr, holder) in [
-        (felis_addr, "another Felis server"),
-        (other, "another program"),
+    let (rerun, viewer) = (rerun_port.to_string(), other_port.to_string());
+    let free = free_port().to_string();
+    for (args, said) in [
+        (
+            vec!["--bind", &felis_addr, "--rerun-port", "0"],
+            format!("--bind {felis_addr}: the port is taken, by another Felis server"),
+        ),
+        (
+            vec!["--bind", &other_addr, "--rerun-port", "0"],
+            format!("--bind {other_addr}: the port is taken, by "),
+        ),
+        // Another Felis server's Rerun stream is not joined (it answers as a viewer does).
+        (
+            vec!["--bind", "127.0.0.1:0", "--rerun-port", &rerun],
+            format!("--rerun-port {rerun}: the port is held by another Felis server (felis, pid"),
+        ),
+        // A hosted viewer that cannot have its port is an error, not a silent null.
+        (
+            vec![
+                "--bind",
+                "127.0.0.1:0",
+                "--rerun-port",
+                &free,
+                "--viewer-port",
+                &viewer,
+            ],
+            format!("--viewer-port {viewer}: the port is taken, by "),
+        ),
     ] {
         let r = Command::new(env!("CARGO_BIN_EXE_felis"))
-            .args(["serve", "--bind", &addr, "--rerun-port", "0"])
+            .arg("serve")
+            .args(&args)
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&r.stderr);
-        assert_eq!(r.status.code(), Some(1), "{err}");
+        assert_eq!(r.status.code(), Some(1), "{args:?}: {err}");
         assert!(
             r.stdout.is_empty(),
             "{}",
             String::from_utf8_lossy(&r.stdout)
         );
-        assert_eq!(err.lines().count(), 1, "{err}");
-        assert!(
-            err.contains(&format!("--bind {addr}: the port is taken, by {holder}")),
-            "{err}"
-        );
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(&said), "{args:?}: {err}");
+        // This test's own socket is named with its process.
+        if args.contains(&other_addr.as_str()) || args.contains(&viewer.as_str()) {
+            assert!(err.contains(&this), "{args:?}: {err}");
+        }
     }
+    drop(other);
 }
 
 /// A user error is one line naming the option, with no backtrace even when RUST_BACKTRACE

@@ -569,6 +569,43 @@ fn port_free(port: u16) -> bool {
     std::net::TcpListener::bind(("127.0.0.1", port)).is_ok()
 }
 
+/// The process that listens on TCP `port`, as (pid, name), read from Linux's /proc (the
+/// listening socket's inode in /proc/net/tcp*, then the process with that socket open);
+/// None where /proc cannot tell (another OS, another user's process).
+pub fn port_holder(port: u16) -> Option<(u32, String)> {
+    let inode = ["/proc/net/tcp", "/proc/net/tcp6"]
+        .iter()
+        .find_map(|table| {
+            let text = std::fs::read_to_string(table).ok()?;
+            text.lines().skip(1).find_map(|line| {
+                let f: Vec<&str> = line.split_whitespace().collect();
+                let local_port = u16::from_str_radix(f.get(1)?.rsplit(':').next()?, 16).ok()?;
+                // State 0A: listening.
+                (local_port == port && *f.get(3)? == "0A")
+                    .then(|| f.get(9).map(|s| s.to_string()))?
+            })
+        })?;
+    let socket = format!("socket:[{inode}]");
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+        let open = std::fs::read_dir(e.path().join("fd"))
+            .ok()?
+            .flatten()
+            .any(|fd| {
+                std::fs::read_link(fd.path()).is_ok_and(|l| l.as_os_str() == socket.as_str())
+            });
+        let name = std::fs::read_to_string(e.path().join("comm")).ok()?;
+        open.then(|| (pid, name.trim().to_string()))
+    })
+}
+
+/// "PROGRAM (pid N)" of a port's holder, or "another program" where it cannot be told.
+pub fn describe_holder(port: u16) -> String {
+    port_holder(port).map_or("another program".into(), |(pid, name)| {
+        format!("{name} (pid {pid})")
+    })
+}
+
 /// Whether a Rerun gRPC server (a viewer, `rerun --serve-grpc`, another Felis stream)
 /// listens on the loopback `port`: asked over gRPC-web (HTTP/1.1, which Rerun's server
 /// accepts for its web viewer) for its message proxy's read stream with no request, it
@@ -622,7 +659,14 @@ pub fn live(a: &LiveArgs) -> anyhow::Result<Option<Live>> {
     );
     if !port_free(a.port) {
         // Most likely a viewer started first (`rerun` listens on 9876): stream into it, if
-        // it is one.
+        // it is one. Another Felis server's stream answers as a viewer would, but joining
+        // it would mix two simulations in one recording.
+        if let Some((pid, name)) = port_holder(a.port).filter(|(_, name)| name == "felis") {
+            anyhow::bail!(
+                "--rerun-port {}: the port is held by another Felis server ({name}, pid {pid}), whose stream this one would join; choose another --rerun-port, or give 0 for no stream",
+                a.port
+            );
+        }
         if !answers_rerun_grpc(a.port) {
             anyhow::bail!(
                 "--rerun-port {}: the port is held by something that is not a Rerun viewer (no Rerun gRPC answer there); start the viewer there, choose another port, or give 0 for no stream",
@@ -640,6 +684,15 @@ pub fn live(a: &LiveArgs) -> anyhow::Result<Option<Live>> {
             into_viewer: true,
             viewer_url: None,
         }));
+    }
+    // Before the stream starts: a hosted viewer that cannot have its port is refused, not
+    // left out in silence.
+    if a.viewer_port != 0 && !port_free(a.viewer_port) {
+        anyhow::bail!(
+            "--viewer-port {}: the port is taken, by {}; choose another --viewer-port, or give 0 for no hosted viewer",
+            a.viewer_port,
+            describe_holder(a.viewer_port)
+        );
     }
     // Loopback only, whatever the HTTP bind: the gRPC stream has no access control.
     let rec = builder.serve_grpc_opts(

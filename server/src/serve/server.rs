@@ -163,10 +163,14 @@ fn check_free(bind: &str) -> Result<()> {
         Some(answer.contains("\"token_required\""))
     })()
     .unwrap_or(false);
+    let port = std::net::ToSocketAddrs::to_socket_addrs(bind)
+        .ok()
+        .and_then(|mut a| a.next())
+        .map_or(0, |a| a.port());
     let holder = if felis {
-        "another Felis server"
+        "another Felis server".to_string()
     } else {
-        "another program"
+        crate::output::rerun_log::describe_holder(port)
     };
     anyhow::bail!(
         "--bind {bind}: the port is taken, by {holder} (stop it, or choose another --bind)"
