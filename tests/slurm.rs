@@ -1,7 +1,9 @@
 //! Tuning and sweeps through a real Slurm: the one-node cluster of
 //! `tests/slurm/cluster.sh` (which `.ci/run` starts). A search and a sweep on the cluster
-//! must equal the same work on this machine's cores; a killed task is retried; a task
-//! that always fails is reported without hanging the driver or harming the checkpoint.
+//! must equal the same work on this machine's cores, in batches too; a killed task is
+//! retried; a task that always fails is reported without hanging the driver or harming
+//! the checkpoint; a SIGTERM cancels the array and the same command resumes, keeping the
+//! finished runs.
 use serde_json::Value;
 mod common;
 use common::*;
@@ -37,15 +39,23 @@ fn slurm_conf() -> String {
     conf
 }
 
-/// `felis ARGS` with the cluster's configuration, killed if it runs over `limit`.
-fn felis_within(args: &[String], limit: Duration) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
+/// The queue is looked at every 0.5 s (the default 30 s would make each test minutes).
+const POLL: [&str; 2] = ["--slurm-poll", "0.5"];
+
+/// `felis ARGS` with the cluster's configuration, its stdout and stderr piped.
+fn spawn_felis(args: &[String]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_felis"))
         .args(args)
         .env("SLURM_CONF", slurm_conf())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("run felis");
+        .expect("run felis")
+}
+
+/// `felis ARGS` with the cluster's configuration, killed if it runs over `limit`.
+fn felis_within(args: &[String], limit: Duration) -> Output {
+    let mut child = spawn_felis(args);
     let t0 = Instant::now();
     while child.try_wait().unwrap().is_none() {
         if t0.elapsed() > limit {
@@ -78,6 +88,9 @@ fn tune_args(space: &Path, out: &Path, budget: &str, extra: &[&str]) -> Vec<Stri
     let mut a = args(&["tune", "--space", &path(space), "--budget", budget]);
     a.extend(args(&["--seed", "3", "--out", &path(out), "--quiet"]));
     a.extend(args(extra));
+    if extra.contains(&"slurm") {
+        a.extend(args(&POLL));
+    }
     a
 }
 
@@ -118,7 +131,7 @@ fn a_search_on_slurm_equals_the_local_search_bit_for_bit() {
     // Two generations of six candidates, each a job array on the cluster.
     for g in ["gen-0001", "gen-0002"] {
         let d = dir.join("cluster/t.slurm").join(g);
-        assert!(d.join("job.sh").is_file(), "{d:?}");
+        assert!(d.join("attempt-0.sh").is_file(), "{d:?}");
         for i in 0..6 {
             assert!(d.join(format!("candidate-{i}.json")).is_file());
             assert!(d.join(format!("task-{i}.out")).is_file());
@@ -157,6 +170,9 @@ fn sweep_args(psi: &str, duration: &str, extra: &[&str]) -> Vec<String> {
     ]);
     a.extend(args(&["--set", "sim.fall.stall_s=1.4", "--json"]));
     a.extend(args(extra));
+    if extra.contains(&"slurm") {
+        a.extend(args(&POLL));
+    }
     a
 }
 
@@ -191,6 +207,30 @@ fn a_sweep_on_slurm_equals_the_local_sweep() {
     let cl = v[2]["provenance"]["command_line"].as_array().unwrap();
     assert_eq!(cl[1], "run");
     assert!(cl.iter().any(|a| a == "0.2"), "{cl:?}");
+    // Three runs per array element: the same runs from two elements.
+    let batched = ok(felis_within(
+        &sweep_args(
+            "0.1:0.25:0.05",
+            "3",
+            &[
+                "--executor",
+                "slurm",
+                "--slurm-dir",
+                &path(&dir.join("b")),
+                "--slurm-batch",
+                "3",
+            ],
+        ),
+        limit,
+    ));
+    assert_eq!(runs(&batched), a);
+    let log = String::from_utf8_lossy(&batched.stderr);
+    assert!(log.contains("(2 array elements)"), "{log}");
+    for i in 0..4 {
+        assert!(dir
+            .join(format!("b/sweep/task-{i}.attempt-0.log"))
+            .is_file());
+    }
     // A sweep on the cluster prints JSON: the table is refused up front.
     let out = felis_within(
         &args(&["sweep", "--psi", "0.1:0.1:0.1", "--executor", "slurm"]),
@@ -234,7 +274,14 @@ fn a_task_killed_mid_run_is_retried_and_the_sweep_still_equals_the_local_one() {
         a
     };
     let driver = {
-        let a = sweep(&["--executor", "slurm", "--slurm-dir", &path(&dir)]);
+        let a = sweep(&[
+            "--executor",
+            "slurm",
+            "--slurm-dir",
+            &path(&dir),
+            POLL[0],
+            POLL[1],
+        ]);
         std::thread::spawn(move || felis_within(&a, Duration::from_secs(600)))
     };
     // Kill the first task seen running, once.
@@ -309,5 +356,109 @@ fn a_task_that_always_fails_is_reported_and_leaves_the_checkpoint_resumable() {
     ));
     let (a, b) = (search_result(&local), search_result(&out));
     assert_eq!((a.0, a.1), (b.0, b.1));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The task results of a sweep's work folder that hold a run report, by task.
+fn finished_runs(folder: &Path) -> Vec<(usize, String)> {
+    (0..4)
+        .filter_map(|i| {
+            let text = std::fs::read_to_string(folder.join(format!("task-{i}.out"))).ok()?;
+            let v: Value = serde_json::from_str(&text).ok()?;
+            v["steps_simulated"].is_u64().then_some((i, text))
+        })
+        .collect()
+}
+
+#[test]
+fn a_sweep_stopped_by_sigterm_cancels_its_array_and_resumes_keeping_the_finished_runs() {
+    let dir = temp_dir("slurm-resume");
+    let folder = dir.join("sweep");
+    let limit = Duration::from_secs(600);
+    // One array element at a time, so that the first run ends long before the last.
+    let a = sweep_args(
+        "0.1:0.25:0.05",
+        "3",
+        &[
+            "--executor",
+            "slurm",
+            "--slurm-dir",
+            &path(&dir),
+            "--slurm-array-size",
+            "1",
+        ],
+    );
+    let mut driver = spawn_felis(&a);
+    let t0 = Instant::now();
+    while finished_runs(&folder).is_empty() {
+        assert!(t0.elapsed() < limit, "no run finished");
+        assert!(driver.try_wait().unwrap().is_none(), "the sweep ended");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let st = Command::new("kill")
+        .args(["-TERM", &driver.id().to_string()])
+        .status();
+    assert!(st.unwrap().success());
+    let t1 = Instant::now();
+    while driver.try_wait().unwrap().is_none() {
+        assert!(
+            t1.elapsed() < Duration::from_secs(5),
+            "the driver ignored SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = driver.wait_with_output().unwrap();
+    assert!(!out.status.success());
+    let log = String::from_utf8_lossy(&out.stderr);
+    let job = log
+        .split("submitted job ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .unwrap_or_else(|| panic!("no job id in: {log}"))
+        .to_string();
+    assert!(
+        log.contains(&format!(
+            "stopped by SIGTERM (job {job} cancelled); the same command resumes"
+        )),
+        "{log}"
+    );
+    // The array is gone from the queue, its unstarted runs never run.
+    let t2 = Instant::now();
+    loop {
+        let q = Command::new("squeue")
+            .args(["-h", "-j", &job, "-o", "%T"])
+            .env("SLURM_CONF", slurm_conf())
+            .output()
+            .unwrap();
+        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
+            break;
+        }
+        assert!(
+            t2.elapsed() < Duration::from_secs(10),
+            "job {job} still queued"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let kept = finished_runs(&folder);
+    assert!(kept.len() < 4, "every run finished: nothing was cancelled");
+    // The same command again: the finished runs are kept, not run again, and the sweep
+    // equals the local one.
+    let resumed = ok(felis_within(&a, limit));
+    let log = String::from_utf8_lossy(&resumed.stderr);
+    assert!(
+        log.contains(&format!(
+            "{} of 4 tasks kept from an earlier run",
+            kept.len()
+        )),
+        "{log}"
+    );
+    let script = std::fs::read_to_string(folder.join("attempt-0.sh")).unwrap();
+    for (i, text) in &kept {
+        assert!(!script.contains(&format!("task-{i}.out")), "{script}");
+        let now = std::fs::read_to_string(folder.join(format!("task-{i}.out"))).unwrap();
+        assert_eq!(&now, text);
+    }
+    let local = ok(felis_within(&sweep_args("0.1:0.25:0.05", "3", &[]), limit));
+    assert_eq!(runs(&resumed), runs(&local));
     let _ = std::fs::remove_dir_all(&dir);
 }

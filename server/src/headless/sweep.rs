@@ -144,7 +144,8 @@ fn sweep_on_cluster(
         .iter()
         .map(|(psi, set)| a.common.run_args(*psi, set))
         .collect();
-    let dir = cluster.folder("sweep")?;
+    // The work is the task list: a folder left by the same sweep resumes.
+    let dir = cluster.folder("sweep", &serde_json::to_string(&tasks)?)?;
     let runs = cluster.run(&dir, "sweep", &tasks, |text| {
         let v: serde_json::Value = serde_json::from_str(text)?;
         if !v["steps_simulated"].is_u64() {

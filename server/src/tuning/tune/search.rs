@@ -93,12 +93,18 @@ pub(super) fn on_cluster(
     generation: u64,
     xs: &[Vec<f64>],
 ) -> Result<Vec<Evaluation>> {
-    let dir = slurm.folder(&format!("gen-{generation:04}"))?;
+    let sets: Vec<String> = xs
+        .iter()
+        .map(|u| Ok(candidate(space, u)?.to_json()))
+        .collect::<Result<_>>()?;
+    // The work: the space (its objective) and the candidates. A generation's folder left
+    // by the same work (an interrupted search, resumed) keeps its finished evaluations.
+    let work = format!("space {} {space_arg:?}\n{}", space.hash, sets.join("\n"));
+    let dir = slurm.folder(&format!("gen-{generation:04}"), &work)?;
     let mut tasks = Vec::new();
-    for (i, u) in xs.iter().enumerate() {
+    for (i, set) in sets.iter().enumerate() {
         let file = dir.join(format!("candidate-{i}.json"));
-        std::fs::write(&file, candidate(space, u)?.to_json())
-            .with_context(|| format!("writing {}", file.display()))?;
+        std::fs::write(&file, set).with_context(|| format!("writing {}", file.display()))?;
         let mut t = vec!["tune".to_string()];
         if let Some(s) = space_arg {
             t.extend(["--space".into(), s.to_string()]);
