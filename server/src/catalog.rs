@@ -72,40 +72,87 @@ pub struct SetArgs {
     pub set: Vec<String>,
 }
 
+/// What the `ref` of a value set by `--set` says.
+pub const CLI_SET_ORIGIN: &str = "--set on the command line";
+
 impl SetArgs {
     /// `params` with the overrides.
     pub fn apply(&self, params: ParamSet) -> Result<ParamSet> {
-        if self.set.is_empty() {
-            return Ok(params);
-        }
-        let leaves: std::collections::BTreeMap<String, felis_sim::params::P> =
-            params.leaves().into_iter().collect();
-        let mut values = Vec::new();
-        for s in &self.set {
-            let (path, value) = s
-                .split_once('=')
-                .ok_or_else(|| anyhow::anyhow!("--set {s}: expected PATH=VALUE"))?;
-            let path = path.trim().trim_end_matches(".value");
-            let old = leaves.get(path).ok_or_else(|| {
-                anyhow::anyhow!("--set {path}: no such parameter (`felis params` lists them)")
-            })?;
-            let value: f64 = value
-                .trim()
-                .parse()
-                .map_err(|_| anyhow::anyhow!("--set {path}: `{value}` is not a number"))?;
-            let mut p = old.clone();
-            p.reference = Some(format!("--set on the command line (was {})", old.value));
-            p.value = value;
-            values.push((path.to_string(), p));
-        }
-        // Named for what it is: not the set it was made from.
-        let name = format!("{}+set", params.name);
-        let mut set = params.with_values(&values).map_err(|e| {
-            anyhow::anyhow!("--set {}: {}", e.path.trim_end_matches(".value"), e.message)
-        })?;
-        set.name = name;
-        Ok(set)
+        apply_set(params, &self.set, CLI_SET_ORIGIN).map_err(|e| anyhow::anyhow!("--set {e}"))
     }
+}
+
+/// An override [`apply_set`] refused: which one (its index, None if the set they make is
+/// refused as a whole) and why, the path or the override first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SetError {
+    pub index: Option<usize>,
+    pub message: String,
+}
+
+impl std::fmt::Display for SetError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.message)
+    }
+}
+
+/// An override's path (trimmed, without `.value`) and its value's text; None without `=`.
+pub fn split_set(s: &str) -> Option<(&str, &str)> {
+    let (path, value) = s.split_once('=')?;
+    Some((path.trim().trim_end_matches(".value"), value))
+}
+
+/// `params` with the `PATH=VALUE` overrides of `--set` (and of the API's `set`), in order:
+/// each value keeps its source and its `ref` says where it was set (`origin`) and what it
+/// was; the set is checked as a file would be and is named `NAME+set`. No overrides: the
+/// set as it is.
+pub fn apply_set(
+    params: ParamSet,
+    set: &[String],
+    origin: &str,
+) -> std::result::Result<ParamSet, SetError> {
+    if set.is_empty() {
+        return Ok(params);
+    }
+    let leaves: std::collections::BTreeMap<String, felis_sim::params::P> =
+        params.leaves().into_iter().collect();
+    let refused = |i: usize, message: String| SetError {
+        index: Some(i),
+        message,
+    };
+    let mut values = Vec::new();
+    let mut paths = Vec::new();
+    for (i, s) in set.iter().enumerate() {
+        let (path, value) =
+            split_set(s).ok_or_else(|| refused(i, format!("{s}: expected PATH=VALUE")))?;
+        let old = leaves.get(path).ok_or_else(|| {
+            refused(
+                i,
+                format!("{path}: no such parameter (`felis params` lists them)"),
+            )
+        })?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| refused(i, format!("{path}: `{value}` is not a number")))?;
+        let mut p = old.clone();
+        p.reference = Some(format!("{origin} (was {})", old.value));
+        p.value = value;
+        values.push((path.to_string(), p));
+        paths.push(path);
+    }
+    // Named for what it is: not the set it was made from.
+    let name = format!("{}+set", params.name);
+    let mut out = params.with_values(&values).map_err(|e| {
+        let path = e.path.trim_end_matches(".value");
+        SetError {
+            // The last override of that path is the one that took.
+            index: paths.iter().rposition(|p| *p == path),
+            message: format!("{path}: {}", e.message),
+        }
+    })?;
+    out.name = name;
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -135,6 +182,59 @@ mod tests {
             assert_eq!(load_experiment(name).unwrap().name, name);
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Overrides apply in order (the last of a path takes), each `ref` says where and what
+    /// it was, and a refusal names the override at fault by its index.
+    #[test]
+    fn overrides_apply_in_order_and_a_refusal_names_the_one() {
+        let base = ParamSet::named("tuned").unwrap();
+        let was = base
+            .leaves()
+            .into_iter()
+            .find(|(p, _)| p == "body.muscles.PB.fmax");
+        let was = was.unwrap().1.value;
+        let set = |s: &[&str]| s.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let out = apply_set(
+            base.clone(),
+            &set(&[
+                " body.muscles.PB.fmax.value = 61 ",
+                "body.muscles.PB.fmax=62",
+            ]),
+            "here",
+        )
+        .unwrap();
+        assert_eq!(out.name, "tuned+set");
+        let p = &out.body.muscles.pb.fmax;
+        assert_eq!(p.value, 62.0);
+        assert_eq!(p.reference.as_deref(), Some(&*format!("here (was {was})")));
+        assert_eq!(apply_set(base.clone(), &[], "here").unwrap(), base);
+        for (s, index, says) in [
+            (
+                vec!["body.muscles.PB.fmax=1", "x"],
+                Some(1),
+                "x: expected PATH=VALUE",
+            ),
+            (
+                vec!["body.muscles.PB.fmaxx=1"],
+                Some(0),
+                "body.muscles.PB.fmaxx: no such",
+            ),
+            (
+                vec!["body.muscles.PB.fmax=big"],
+                Some(0),
+                "`big` is not a number",
+            ),
+            (
+                vec!["body.muscles.PB.fmax=-5", "sim.dt_ms=0.5"],
+                Some(0),
+                "body.muscles.PB.fmax",
+            ),
+        ] {
+            let e = apply_set(base.clone(), &set(&s), "here").unwrap_err();
+            assert_eq!(e.index, index, "{s:?}: {e}");
+            assert!(e.message.contains(says), "{s:?}: {e}");
+        }
     }
 
     /// `--params`' help names every embedded set, and the default first.
