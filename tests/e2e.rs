@@ -1391,3 +1391,153 @@ fn user_errors_are_one_line_and_negative_numbers_are_values() {
         assert!(!err.contains("backtrace"), "{args:?}: {err}");
     }
 }
+
+/// FNV-1a (64 bit) of a text, as `felis` fingerprints a parameter set (its JSON).
+fn fnv1a(text: &str) -> String {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in text.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+    }
+    format!("{h:016x}")
+}
+
+/// `GET /api/params`' text as sent (its hash is of the set's own serialisation).
+fn params_text(srv: &Server) -> String {
+    ureq::get(&format!("{}/api/params", srv.base))
+        .call()
+        .unwrap()
+        .into_string()
+        .unwrap()
+}
+
+/// A reset chooses the set and overrides values by path, as `--set` does; the state names
+/// the running set, its hash (the provenance's) and its overrides; a bad override is
+/// refused naming it (`set[i]`), and the run goes on unchanged.
+#[test]
+fn a_reset_sets_values_by_path_and_the_state_names_the_set() {
+    // Started with an override on the command line: the state says so, with the hash
+    // `felis run` gives the same set.
+    let cli = "body.muscles.PB.fmax=60";
+    let srv = Server::start(&["--rerun-port", "0", "--set", cli]);
+    let run = felis_json(&[
+        "run",
+        "--duration",
+        "0.2",
+        "--warmup",
+        "0",
+        "--set",
+        cli,
+        "--json",
+    ]);
+    let s = srv.get("/api/state");
+    assert_eq!(s["params"], "physio-p10+set");
+    assert_eq!(s["params_base"], "physio-p10");
+    assert_eq!(s["set"], json!([cli]));
+    assert_eq!(s["params_hash"], run["provenance"]["params_hash"], "{run}");
+    assert_eq!(s["params_hash"].as_str(), Some(&*fnv1a(&params_text(&srv))));
+
+    // Another set, with two overrides: the last of a path takes.
+    srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
+    let was = srv.get("/api/params")["body"]["muscles"]["PB"]["fmax"]["value"]
+        .as_f64()
+        .unwrap();
+    let set = json!(["body.muscles.PB.fmax = 61", "body.muscles.PB.fmax=62.5"]);
+    srv.ok("POST", "/api/reset", json!({"params": "tuned", "set": set}));
+    let text = params_text(&srv);
+    let p: Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(p["name"], "tuned+set");
+    let fmax = &p["body"]["muscles"]["PB"]["fmax"];
+    assert_eq!(fmax["value"], 62.5, "{fmax}");
+    assert_eq!(
+        fmax["ref"],
+        format!("set by POST /api/reset (was {was})"),
+        "{fmax}"
+    );
+    let s = srv.get("/api/state");
+    assert_eq!(s["params"], "tuned+set");
+    assert_eq!(s["params_base"], "tuned");
+    assert_eq!(s["set"], set);
+    let hash = s["params_hash"].clone();
+    assert_eq!(hash.as_str(), Some(&*fnv1a(&text)));
+    assert!(s["t"].as_f64().unwrap() < 1.0, "a new run: {s}");
+
+    // Overrides alone replace the running set's, on the same set (they do not pile up).
+    srv.ok(
+        "POST",
+        "/api/reset",
+        json!({"set": ["body.muscles.PB.fmax=63"]}),
+    );
+    let s = srv.get("/api/state");
+    assert_eq!(s["params"], "tuned+set");
+    assert_eq!(s["params_base"], "tuned");
+    assert_eq!(s["set"], json!(["body.muscles.PB.fmax=63"]));
+    assert_eq!(
+        srv.get("/api/params")["body"]["muscles"]["PB"]["fmax"]["value"],
+        63.0
+    );
+    // An empty list clears them; a reset without fields restarts the set as it runs.
+    srv.ok("POST", "/api/reset", json!({"set": []}));
+    let s = srv.get("/api/state");
+    assert_eq!((&s["params"], &s["set"]), (&json!("tuned"), &json!([])));
+    srv.ok("POST", "/api/reset", json!({"params": "tuned", "set": set}));
+    srv.ok("POST", "/api/reset", json!({}));
+    let s = srv.get("/api/state");
+    assert_eq!((&s["params_hash"], &s["set"]), (&hash, &set));
+
+    // Refused, naming the override; the run goes on with its set.
+    let long = format!("body.muscles.PB.fmax={}", "1".repeat(300));
+    let too_many: Vec<String> = (0..65).map(|_| "body.muscles.PB.fmax=60".into()).collect();
+    for (body, field, says) in [
+        (
+            json!({"set": ["body.muscles.PB.fmaxx=60"]}),
+            "set[0]",
+            "no such parameter",
+        ),
+        (
+            json!({"params": "spec", "set": ["body.muscles.PB.fmax=60", "body.muscles.PB.fmax"]}),
+            "set[1]",
+            "expected PATH=VALUE",
+        ),
+        (
+            json!({"set": ["body.muscles.PB.fmax=strong"]}),
+            "set[0]",
+            "not a number",
+        ),
+        (
+            json!({"set": ["body.muscles.PB.fmax=60", "body.muscles.PB.fmax=-5"]}),
+            "set[1]",
+            "body.muscles.PB.fmax",
+        ),
+        (
+            json!({"set": ["sim.solver_iterations=100"]}),
+            "set[0]",
+            "for the live loop",
+        ),
+        (json!({"set": [long]}), "set[0]", "at most 256 characters"),
+        (json!({"set": too_many}), "set", "at most 64 overrides"),
+        (json!({"set": [7]}), "set[0]", "expected a string"),
+    ] {
+        let (status, e) = srv.call("POST", "/api/reset", Some(&body.to_string()));
+        assert_eq!(status, 422, "{body}: {e}");
+        assert_eq!(e["field"], field, "{body}: {e}");
+        assert!(e["error"].as_str().unwrap().contains(says), "{body}: {e}");
+    }
+    let s = srv.get("/api/state");
+    assert_eq!((&s["params_hash"], &s["set"]), (&hash, &set));
+
+    // The embedded sets, for a client to choose from.
+    let sets = srv.get("/api/sets");
+    assert_eq!(sets["default"], "physio-p10");
+    let names: Vec<&str> = sets["sets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            assert!(!s["description"].as_str().unwrap().is_empty(), "{s}");
+            s["name"].as_str().unwrap()
+        })
+        .collect();
+    for name in ["physio-p10", "tuned", "spec", "cat-leg"] {
+        assert!(names.contains(&name), "{names:?}");
+    }
+}

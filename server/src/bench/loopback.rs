@@ -26,6 +26,7 @@ pub(super) fn loop_options(
 ) -> live::Options {
     live::Options {
         params: params.clone(),
+        set: Vec::new(),
         psi,
         rate,
         auto_start_s: Some(AUTO_START_S),

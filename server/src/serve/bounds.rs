@@ -88,6 +88,11 @@ pub const MAX_ACTIVE_FORCES: usize = 4;
 pub const PROBE_BUDGET: Duration = Duration::from_millis(100);
 /// The probe stops early once this much simulated time has run.
 pub const PROBE_SIM_S: f64 = 0.1;
+/// A reset takes at most this many `set` overrides ...
+pub const MAX_SET_OVERRIDES: usize = 64;
+/// ... of at most this many characters each (the longest path is under 80).
+pub const MAX_SET_CHARS: usize = 256;
+
 /// A reset is refused if its simulation steps slower than this many times real time.
 pub const PROBE_MIN_FACTOR: f64 = 1.0;
 

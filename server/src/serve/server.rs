@@ -84,7 +84,9 @@ pub fn main(a: ServeArgs) -> Result<()> {
     // stderr (more with RUST_LOG), and the loop reads them to stop the recording.
     let filter = rerun::external::re_log::log_filter_from_env_or_default("error");
     rerun::external::re_log::setup_logging_with_filter(&filter);
-    let params = a.set.apply(load_params(&a.params)?)?;
+    let params = load_params(&a.params)?;
+    // Refused here, before the port and the Rerun stream are taken (the loop applies them).
+    a.set.apply(params.clone())?;
     if !felis_sim::sim::psi_ok(a.psi) {
         bail!("--psi must be in [0, 1]");
     }
@@ -111,6 +113,7 @@ pub fn main(a: ServeArgs) -> Result<()> {
         Start {
             live: live::Options {
                 params,
+                set: a.set.set.clone(),
                 psi: a.psi,
                 rate,
                 auto_start_s: (!a.no_auto_start).then_some(live::AUTO_START_S),

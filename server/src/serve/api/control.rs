@@ -143,26 +143,40 @@ pub(super) struct ResetReq {
     #[serde(default)]
     #[schema(value_type = Option<Object>)]
     params: Option<Value>,
+    /// `PATH=VALUE` overrides of that set, applied as `felis serve --set` applies them
+    /// (at most 64). Absent: none, or with `params` absent the running set's own; given
+    /// with `params` absent, they replace the running set's.
+    #[serde(default)]
+    set: Option<Vec<String>>,
 }
 
-#[utoipa::path(post, path = "/api/reset", operation_id = "resetSimulation", summary = "Reset the simulation, with the current or another parameter set", security((), ("bearer" = [])), request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value, or a set the live loop cannot run (outside `GET /api/limits`' `params` bounds, or slower than real time in a 100 ms probe); `field` names it", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
+/// What a value set by `POST /api/reset`'s `set` says in its `ref`.
+pub const API_SET_ORIGIN: &str = "set by POST /api/reset";
+
+#[utoipa::path(post, path = "/api/reset", operation_id = "resetSimulation", summary = "Reset the simulation, with the current or another parameter set and overrides", security((), ("bearer" = [])), request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value, or a set the live loop cannot run (outside `GET /api/limits`' `params` bounds, or slower than real time in a 100 ms probe); `field` names it: `params`, `params.PATH`, or `set[i]` for the override at fault", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn reset(
     State(st): State<AppState>,
     Body(r): Body<ResetReq>,
 ) -> Result<Json<Applied>, ApiError> {
-    let params = match r.params {
-        None => ParamSet::clone(&st.live.snapshot.borrow().session.params),
+    if let Some(set) = &r.set {
+        check_set(set)?;
+    }
+    let running = st.live.snapshot.borrow().session.clone();
+    let base = match r.params {
+        // The running set as it is: the same overrides, the same values.
+        None if r.set.is_none() => None,
+        None => Some(ParamSet::clone(&running.base)),
         Some(Value::String(name)) => {
-            ParamSet::named(&name).map_err(|e| ApiError::invalid("params", e.to_string()))?
+            Some(ParamSet::named(&name).map_err(|e| ApiError::invalid("params", e.to_string()))?)
         }
-        Some(v @ Value::Object(_)) => ParamSet::from_json(&v.to_string()).map_err(|e| {
+        Some(v @ Value::Object(_)) => Some(ParamSet::from_json(&v.to_string()).map_err(|e| {
             let field = if e.path.is_empty() {
                 "params".to_string()
             } else {
                 format!("params.{}", e.path)
             };
             ApiError::invalid(&field, e.message)
-        })?,
+        })?),
         Some(_) => {
             return Err(ApiError::invalid(
                 "params",
@@ -170,8 +184,33 @@ pub(super) async fn reset(
             ))
         }
     };
-    bounds::check_params(&params)
-        .map_err(|(path, message)| ApiError::invalid(&format!("params.{path}"), message))?;
+    let chosen = match base {
+        None => Chosen {
+            base: ParamSet::clone(&running.base),
+            set: running.set.to_vec(),
+            params: ParamSet::clone(&running.params),
+        },
+        Some(base) => {
+            let set = r.set.unwrap_or_default();
+            Chosen::new(base, set, API_SET_ORIGIN).map_err(|e| {
+                let field = e.index.map_or("set".to_string(), |i| format!("set[{i}]"));
+                ApiError::invalid(&field, e.message)
+            })?
+        }
+    };
+    let params = &chosen.params;
+    bounds::check_params(params).map_err(|(path, message)| {
+        // An override that put the value there is named as such.
+        let bare = path.trim_end_matches(".value");
+        match chosen
+            .set
+            .iter()
+            .rposition(|s| catalog::split_set(s).is_some_and(|(p, _)| p == bare))
+        {
+            Some(i) => ApiError::invalid(&format!("set[{i}]"), format!("{bare}: {message}")),
+            None => ApiError::invalid(&format!("params.{path}"), message),
+        }
+    })?;
     // Built and probed on a blocking thread, one reset at a time (each probe takes up to
     // 100 ms of a core), so that neither the loop nor the HTTP workers wait on it.
     static ONE_AT_A_TIME: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(1);
@@ -180,7 +219,7 @@ pub(super) async fn reset(
         .await
         .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "shutting down", None))?;
     let prepared = tokio::task::spawn_blocking(move || {
-        let prepared = Prepared::new(params)
+        let prepared = Prepared::new(chosen)
             .map_err(|e| ApiError::invalid("params", e.to_string()))?;
         let factor = bounds::probe(prepared.sim());
         if factor < bounds::PROBE_MIN_FACTOR {
@@ -198,6 +237,27 @@ pub(super) async fn reset(
     .await
     .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string(), None))??;
     send(&st, Command::Reset(Box::new(prepared))).await
+}
+
+/// A reset's overrides: at most [`bounds::MAX_SET_OVERRIDES`], each at most
+/// [`bounds::MAX_SET_CHARS`] characters (whether they apply is the set's to say).
+fn check_set(set: &[String]) -> Result<(), ApiError> {
+    if set.len() > bounds::MAX_SET_OVERRIDES {
+        return Err(ApiError::invalid(
+            "set",
+            format!("at most {} overrides", bounds::MAX_SET_OVERRIDES),
+        ));
+    }
+    if let Some(i) = set
+        .iter()
+        .position(|s| s.chars().count() > bounds::MAX_SET_CHARS)
+    {
+        return Err(ApiError::invalid(
+            &format!("set[{i}]"),
+            format!("at most {} characters", bounds::MAX_SET_CHARS),
+        ));
+    }
+    Ok(())
 }
 
 #[derive(Deserialize, ToSchema)]

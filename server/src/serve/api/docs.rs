@@ -77,6 +77,15 @@ pub fn openapi() -> &'static Value {
     })
 }
 
+/// What an override of `set` looks like: a path, `=`, and a decimal number, with the
+/// white space around either that `--set` trims (Rust's, spelt out: JSON Schema's `\s`
+/// is not quite it). Whether the path names a parameter is the set's to say.
+pub const SET_PATTERN: &str = concat!(
+    r"^[^=]+=[\t\n\u000b\f\r \u0085\u00a0\u1680\u2000-\u200a\u2028\u2029\u202f\u205f\u3000]*",
+    r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?",
+    r"[\t\n\u000b\f\r \u0085\u00a0\u1680\u2000-\u200a\u2028\u2029\u202f\u205f\u3000]*$"
+);
+
 /// JSON Schemas of the request bodies, from the same constants the server checks against,
 /// so that a body is valid by the schema exactly when the server accepts it (but for a
 /// parameter-set object in `reset`, whose hundreds of values the server validates).
@@ -122,8 +131,13 @@ pub fn request_schemas() -> Vec<(&'static str, Value)> {
             "ResetReq",
             strict(
                 json!({"params": {
-                    "description": "an embedded set's name, or a parameter set (full, or an overlay naming its base) as an object; null or absent: the current set",
+                    "description": "an embedded set's name (`GET /api/sets`), or a parameter set (full, or an overlay naming its base) as an object; null or absent: the current set",
                     "oneOf": [{"type": "string", "enum": embedded}, {"type": "object"}, {"type": "null"}],
+                }, "set": {
+                    "description": "PATH=VALUE overrides of that set, as `felis serve --set` applies them (the dotted paths of `GET /api/params`, without `.value`); null or absent: none, or with `params` absent the running set's own; given with `params` absent, they replace the running set's",
+                    "oneOf": [{"type": "array", "maxItems": bounds::MAX_SET_OVERRIDES,
+                               "items": {"type": "string", "maxLength": bounds::MAX_SET_CHARS, "pattern": SET_PATTERN}},
+                              {"type": "null"}],
                 }}),
                 &[],
             ),

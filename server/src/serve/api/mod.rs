@@ -2,8 +2,11 @@
 //! simulation thread, answer. Every error is `{"error": "...", "field": "..."}` with a 4xx
 //! status (5xx only if the simulation thread is gone).
 
+use crate::catalog;
 use crate::serve::guard::Access;
-use crate::serve::live::{Command, CommandError, Live, LoopHealth, Prepared, Rate, RATE_RANGE};
+use crate::serve::live::{
+    Chosen, Command, CommandError, Live, LoopHealth, Prepared, Rate, RATE_RANGE,
+};
 use crate::serve::{bounds, conn};
 use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
 use axum::http::StatusCode;
@@ -72,6 +75,7 @@ fn routes() -> OpenApiRouter<AppState> {
         .routes(routes!(state))
         .routes(routes!(metrics))
         .routes(routes!(params))
+        .routes(routes!(sets))
         .routes(routes!(session))
         .routes(routes!(get_psi, put_psi))
         .routes(routes!(first_step))

@@ -23,6 +23,42 @@ pub(super) async fn params(State(st): State<AppState>) -> Json<ParamSet> {
     Json(ParamSet::clone(&st.live.snapshot.borrow().session.params))
 }
 
+/// An embedded parameter set.
+#[derive(serde::Serialize, ToSchema, Clone)]
+pub(super) struct SetInfo {
+    /// What `POST /api/reset`'s `params` and `--params` take.
+    name: &'static str,
+    description: String,
+}
+
+/// The embedded sets, and which is the default.
+#[derive(serde::Serialize, ToSchema, Clone)]
+pub(super) struct Sets {
+    /// The set `felis serve` runs without `--params`.
+    default: &'static str,
+    sets: Vec<SetInfo>,
+}
+
+#[utoipa::path(get, path = "/api/sets", operation_id = "listParameterSets", summary = "List the embedded parameter sets", responses((status = 200, description = "the embedded parameter sets a reset can name (`POST /api/reset`'s `params`), with their descriptions, in the order `felis params` knows them; the running set is `GET /api/state`'s `params`, `params_hash`, `params_base` and `set`", body = Sets)))]
+pub(super) async fn sets() -> Json<Sets> {
+    static SETS: std::sync::OnceLock<Sets> = std::sync::OnceLock::new();
+    Json(
+        SETS.get_or_init(|| Sets {
+            default: felis_sim::params::DEFAULT_SET,
+            sets: felis_sim::params::EMBEDDED
+                .iter()
+                .map(|&(name, _)| SetInfo {
+                    name,
+                    description: ParamSet::named(name)
+                        .expect("an embedded set loads")
+                        .description,
+                })
+                .collect(),
+        })
+        .clone(),
+    )
+}
+
 #[utoipa::path(get, path = "/api/session", operation_id = "getSession", summary = "Read the session as a replayable protocol", responses((status = 200, description = "the session since the start or the last reset as an experiment file (sim/experiments/README.md): the parameter set, the Psi it began with, and every input (Psi, first step, push) at the step it applied, as `t_s` = step x dt; `felis run --experiment` of it steps through the same states and gives the same gait figures as `GET /api/metrics` at the same step", body = Object), (status = 409, description = "not replayable: nothing has run yet, longer than an experiment may last, or too many inputs", body = ErrorBody)))]
 pub(super) async fn session(State(st): State<AppState>) -> Result<Json<Value>, ApiError> {
     let snap = st.live.snapshot.borrow().clone();
@@ -188,6 +224,9 @@ pub struct Limits {
     /// A reset's probe: wall time (ms) and the real-time factor it must reach.
     reset_probe_ms: u64,
     reset_realtime_factor_min: f64,
+    /// A reset's `set`: overrides at most, and characters of each at most.
+    reset_set_max: usize,
+    reset_set_chars_max: usize,
     /// [min, max] of a numeric rate.
     rate: [f64; 2],
     /// Largest request body (bytes).
@@ -212,6 +251,8 @@ pub fn live_limits() -> Limits {
         params: bounds::param_bounds_json(),
         reset_probe_ms: bounds::PROBE_BUDGET.as_millis() as u64,
         reset_realtime_factor_min: bounds::PROBE_MIN_FACTOR,
+        reset_set_max: bounds::MAX_SET_OVERRIDES,
+        reset_set_chars_max: bounds::MAX_SET_CHARS,
         rate: [RATE_RANGE.0, RATE_RANGE.1],
         body_bytes_max: MAX_BODY_BYTES,
         connections_max: conn::connection_limit(),

@@ -128,25 +128,60 @@ impl From<InputError> for CommandError {
 /// What a command answers: the step at which it applied, or why it was refused.
 pub type Reply = Result<u64, CommandError>;
 
+/// The set a session runs and how it was chosen: a set (embedded, from a file or given
+/// whole) and the `PATH=VALUE` overrides applied to it as `--set` applies them
+/// ([`crate::catalog::apply_set`]).
+#[derive(Debug, Clone)]
+pub struct Chosen {
+    /// The set the overrides apply to.
+    pub base: ParamSet,
+    pub set: Vec<String>,
+    /// `base` with `set` applied: the set that runs.
+    pub params: ParamSet,
+}
+
+impl Chosen {
+    /// `base` with the overrides `set`; `origin` says where they were set (the values'
+    /// `ref`).
+    pub fn new(
+        base: ParamSet,
+        set: Vec<String>,
+        origin: &str,
+    ) -> Result<Self, crate::catalog::SetError> {
+        let params = crate::catalog::apply_set(base.clone(), &set, origin)?;
+        Ok(Chosen { base, set, params })
+    }
+
+    /// A set without overrides.
+    #[cfg(test)]
+    pub fn plain(params: ParamSet) -> Self {
+        Chosen {
+            base: params.clone(),
+            set: Vec::new(),
+            params,
+        }
+    }
+}
+
 /// A new simulation and its set, built before it reaches the loop ([`Command::Reset`]):
 /// building (and probing) a set never holds up the loop.
 #[derive(Clone)]
 pub struct Prepared {
     sim: Simulation,
-    params: ParamSet,
+    chosen: Chosen,
 }
 
 impl std::fmt::Debug for Prepared {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Prepared({})", self.params.name)
+        write!(f, "Prepared({})", self.chosen.params.name)
     }
 }
 
 impl Prepared {
-    pub fn new(params: ParamSet) -> Result<Self, felis_sim::ParamError> {
+    pub fn new(chosen: Chosen) -> Result<Self, felis_sim::ParamError> {
         Ok(Prepared {
-            sim: live_sim(&params)?,
-            params,
+            sim: live_sim(&chosen.params)?,
+            chosen,
         })
     }
 
@@ -265,7 +300,10 @@ impl Live {
 /// How the loop starts.
 #[derive(Debug, Clone)]
 pub struct Options {
+    /// The set to run, before the overrides `set`.
     pub params: ParamSet,
+    /// `PATH=VALUE` overrides of `params`, as `--set` (the values' `ref` says so).
+    pub set: Vec<String>,
     pub psi: f64,
     pub rate: Rate,
     /// Evoke the first step (left leg) after this much simulated standing.

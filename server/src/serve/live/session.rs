@@ -7,7 +7,13 @@ use super::*;
 /// shared; a snapshot sees its first `len` inputs, so a snapshot's state and log agree.
 #[derive(Debug, Clone)]
 pub struct Session {
+    /// The set that runs.
     pub params: Arc<ParamSet>,
+    /// How it was chosen: the set before its overrides, and the overrides.
+    pub base: Arc<ParamSet>,
+    pub set: Arc<[String]>,
+    /// The set's fingerprint, as the provenance of `felis run` gives it.
+    pub params_hash: Arc<str>,
     psi: f64,
     dt: f64,
     log: Arc<Mutex<Vec<(u64, Input)>>>,
@@ -19,10 +25,21 @@ pub struct Session {
 pub const MAX_SESSION_INPUTS: usize = 100_000;
 
 impl Session {
-    /// A new session of `sim`, whose set is `params`.
-    pub(super) fn new(sim: &Simulation, params: ParamSet) -> Self {
+    /// A new session of `sim`, whose set is `chosen`'s.
+    pub(super) fn new(sim: &Simulation, chosen: Chosen) -> Self {
+        let Chosen { base, set, params } = chosen;
+        let hash = params.hash();
+        let params = Arc::new(params);
         Session {
-            params: Arc::new(params),
+            base: if set.is_empty() {
+                params.clone()
+            } else {
+                Arc::new(base)
+            },
+            set: set.into(),
+            // What `Provenance::of` gives as `params_hash`.
+            params_hash: hash.into(),
+            params,
             psi: sim.psi(),
             dt: sim.dt(),
             log: Arc::default(),

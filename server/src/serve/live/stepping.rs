@@ -41,6 +41,9 @@ pub(super) fn snapshot(lp: &Loop) -> Snapshot {
         support_x: o.support.x,
         support_speed: o.support_speed,
         params: sim.params().name.clone(),
+        params_hash: lp.session.params_hash.to_string(),
+        params_base: lp.session.base.name.clone(),
+        set: lp.session.set.to_vec(),
         legs: Legs {
             left: leg_state(&o, 0),
             right: leg_state(&o, 1),
@@ -84,8 +87,14 @@ pub(super) fn snapshot(lp: &Loop) -> Snapshot {
 impl Loop {
     /// The loop's state from its options: the simulation and its loggers.
     pub(super) fn build(opts: &Options) -> anyhow::Result<Self> {
-        let sim = new_sim(&opts.params, opts.psi)?;
-        let session = Session::new(&sim, opts.params.clone());
+        let chosen = Chosen::new(
+            opts.params.clone(),
+            opts.set.clone(),
+            crate::catalog::CLI_SET_ORIGIN,
+        )
+        .map_err(|e| anyhow::anyhow!("--set {e}"))?;
+        let sim = new_sim(&chosen.params, opts.psi)?;
+        let session = Session::new(&sim, chosen);
         let live_log = match &opts.rerun {
             None => None,
             Some(rec) => Some(Logger::new(
@@ -184,11 +193,11 @@ impl Loop {
                 self.reanchor();
             }
             Command::Reset(prepared) => {
-                let Prepared { mut sim, params } = *prepared;
+                let Prepared { mut sim, chosen } = *prepared;
                 // The Psi of this moment (a ramp may have moved it since the build).
                 sim.set_psi(self.sim.psi())?;
                 self.sim = sim;
-                self.session = Session::new(&self.sim, params);
+                self.session = Session::new(&self.sim, chosen);
                 self.impulses_queued = (0, 0);
                 self.forces_until.clear();
                 if let Some(l) = &mut self.live_log {
@@ -489,6 +498,7 @@ mod tests {
     fn options() -> Options {
         Options {
             params: ParamSet::named("tuned").unwrap(),
+            set: Vec::new(),
             psi: 0.25,
             rate: Rate::Max,
             auto_start_s: Some(experiment::DEFAULT_FIRST_STEP_AT),
@@ -501,7 +511,9 @@ mod tests {
 
     /// A reset to the tests' set.
     fn reset() -> Command {
-        Command::Reset(Box::new(Prepared::new(options().params).unwrap()))
+        Command::Reset(Box::new(
+            Prepared::new(Chosen::plain(options().params)).unwrap(),
+        ))
     }
 
     /// Pushes in flight are capped: impulses queued for the next step (while paused), and
@@ -671,7 +683,7 @@ mod tests {
         // After a reset to an inline set, the session starts again from it.
         let overlay = r#"{"name": "softer", "description": "d", "base": "tuned", "overrides": {"body.joints.damping": {"value": 0.03, "source": "gap"}}}"#;
         lp.apply(Command::Reset(Box::new(
-            Prepared::new(ParamSet::from_json(overlay).unwrap()).unwrap(),
+            Prepared::new(Chosen::plain(ParamSet::from_json(overlay).unwrap())).unwrap(),
         )))
         .unwrap();
         lp.advance(3000, &events, Duration::MAX);

@@ -30,7 +30,15 @@ pub struct State {
     pub status: Status,
     pub support_x: f64,
     pub support_speed: f64,
+    /// The running set's name (`NAME+set` with overrides).
     pub params: String,
+    /// Its fingerprint (FNV-1a of the resolved set), as `felis run`'s provenance gives it.
+    pub params_hash: String,
+    /// The set the overrides `set` were applied to (`params` itself without overrides).
+    pub params_base: String,
+    /// The `PATH=VALUE` overrides of the running set, as `--set` or `POST /api/reset`'s
+    /// `set` gave them.
+    pub set: Vec<String>,
     pub legs: Legs<LegState>,
     pub figure: Figure,
     /// The last perturbation applied since the start or the last reset.
