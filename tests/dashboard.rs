@@ -328,6 +328,129 @@ async fn limbs_lie_where_the_state_puts_them(
     }
 }
 
+/// Fail at once, with the page's message, if the experiment's reset was refused (on a
+/// loaded machine the server's 100 ms probe may find a set slower than real time).
+async fn refused(c: &Client) {
+    let v = js(
+        c,
+        "const e = document.getElementById('exp-error'); return e.hidden ? null : e.innerText",
+    )
+    .await;
+    if let Some(e) = v.as_str() {
+        panic!("the reset was refused: {e}");
+    }
+}
+
+/// The experiment group: the embedded sets to pick from, the running set's line (name,
+/// short hash, overrides); a set picked and an override typed run after Reset, and a bad
+/// override is refused beside the control with the typed text kept. It ends on the
+/// default set with an override of PB's own force (the run walks as without).
+async fn picks_the_experiment(c: &Client, server: &Server) {
+    let s = server.get("/api/state");
+    let short = |s: &Value| s["params_hash"].as_str().unwrap()[..8].to_string();
+    let want = format!("physio-p10 · {} · no overrides", short(&s));
+    until("the running set's line", || async {
+        (text(c, "#exp-running").await == want).then_some(())
+    })
+    .await;
+    let sets = server.get("/api/sets");
+    let names: Vec<Value> = sets["sets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].clone())
+        .collect();
+    let options = js(
+        c,
+        "return Array.from(document.querySelectorAll('#exp-params option')).map(o => o.value)",
+    )
+    .await;
+    assert_eq!(options, json!(names));
+    let value = |id: &str| {
+        let script = format!("return document.getElementById('{id}').value");
+        async move { js(c, &script).await }
+    };
+    assert_eq!(value("exp-params").await, "physio-p10");
+    let fmax = || server.get("/api/params")["body"]["muscles"]["PB"]["fmax"]["value"].clone();
+    let own = fmax();
+
+    // Another set and a value: the server runs them, the page names them.
+    c.find(Locator::Id("exp-params"))
+        .await
+        .unwrap()
+        .select_by_value("physio-p9")
+        .await
+        .unwrap();
+    let field = c.find(Locator::Id("exp-set")).await.unwrap();
+    field.send_keys("body.muscles.PB.fmax=61\n").await.unwrap();
+    click(c, Locator::Id("exp-reset")).await;
+    let s = until("the server to run physio-p9+set", || async {
+        refused(c).await;
+        let s = server.get("/api/state");
+        (s["params"] == "physio-p9+set").then_some(s)
+    })
+    .await;
+    assert_eq!(s["set"], json!(["body.muscles.PB.fmax=61"]));
+    assert_eq!(fmax(), 61.0);
+    let want = format!("physio-p9+set · {} · body.muscles.PB.fmax=61", short(&s));
+    until("the page to name the new set", || async {
+        (text(c, "#exp-running").await == want).then_some(())
+    })
+    .await;
+
+    // A bad path on the second line: refused beside the control, naming the line; the
+    // text stays, the run goes on.
+    field.send_keys("body.muscles.PB.fmaxx=60").await.unwrap();
+    click(c, Locator::Id("exp-reset")).await;
+    let err = until("the error beside the control", || async {
+        let v = js(
+            c,
+            "const e = document.getElementById('exp-error'); return e.hidden ? null : e.innerText",
+        )
+        .await;
+        v.as_str().map(str::to_string)
+    })
+    .await;
+    assert!(
+        err.contains("line 2 (set[1])") && err.contains("body.muscles.PB.fmaxx: no such parameter"),
+        "{err}"
+    );
+    assert_eq!(
+        value("exp-set").await,
+        "body.muscles.PB.fmax=61\nbody.muscles.PB.fmaxx=60"
+    );
+    assert_eq!(server.get("/api/state")["params_hash"], s["params_hash"]);
+
+    // Back to the default set, PB's own force as an override: the error goes.
+    c.find(Locator::Id("exp-params"))
+        .await
+        .unwrap()
+        .select_by_value("physio-p10")
+        .await
+        .unwrap();
+    field.clear().await.unwrap();
+    let set = format!("body.muscles.PB.fmax={own}");
+    field.send_keys(&set).await.unwrap();
+    click(c, Locator::Id("exp-reset")).await;
+    let s = until("the server to run physio-p10+set", || async {
+        refused(c).await;
+        let s = server.get("/api/state");
+        (s["params"] == "physio-p10+set").then_some(s)
+    })
+    .await;
+    assert_eq!(s["set"], json!([set]));
+    assert_eq!(fmax(), own);
+    let want = format!("physio-p10+set · {} · {set}", short(&s));
+    until("the page to name the default set", || async {
+        (text(c, "#exp-running").await == want).then_some(())
+    })
+    .await;
+    assert_eq!(
+        js(c, "return document.getElementById('exp-error').hidden").await,
+        true
+    );
+}
+
 /// Click the element the locator finds.
 async fn click(c: &Client, at: Locator<'_>) {
     c.find(at).await.unwrap().click().await.unwrap();
@@ -422,6 +545,8 @@ async fn dashboard_in_headless_chromium() {
         .into_string()
         .unwrap();
     assert!(page.contains("re_viewer"), "the viewer page: {page:.200}");
+
+    picks_the_experiment(&c, &server).await;
 
     // Walking: per leg an NPG phase and the active synergies.
     let walking = until("the model to walk", || async {

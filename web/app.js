@@ -58,7 +58,11 @@ async function api(method, path, body) {
   if (!res.ok) {
     const msg = data && data.error ? data.error : text || res.statusText;
     const field = data && data.field ? ` (field: ${data.field})` : "";
-    throw new Error(`${method} ${path}: ${res.status} ${msg}${field}`);
+    const err = new Error(`${method} ${path}: ${res.status} ${msg}${field}`);
+    err.status = res.status;
+    err.field = data && data.field;
+    err.detail = msg;
+    throw err;
   }
   return data;
 }
@@ -128,6 +132,86 @@ for (const b of document.querySelectorAll("[data-push]")) {
     command(`push pelvis ${dir}, ${j} N s`, "POST", "/api/perturb", { body: "pelvis", impulse });
   };
 }
+
+// The experiment: an embedded set and overrides, applied by a reset. Errors show beside
+// the control, and the form keeps what was typed.
+/** The overrides typed, one PATH=VALUE a line (blank lines skipped). */
+function overrides() {
+  return $("exp-set")
+    .value.split("\n")
+    .map((l) => l.trim())
+    .filter((l) => l !== "");
+}
+
+let sets = null; // GET /api/sets
+let experimentShown = null; // the running set's line, as last rendered
+let experimentFilled = false; // the form was filled from the running set (once)
+
+async function refreshSets() {
+  try {
+    sets = await api("GET", "/api/sets");
+  } catch (e) {
+    showError(e);
+    return;
+  }
+  const sel = $("exp-params");
+  const keep = sel.value;
+  sel.replaceChildren();
+  for (const s of sets.sets) {
+    const o = document.createElement("option");
+    o.value = o.textContent = s.name;
+    o.title = s.description;
+    sel.append(o);
+  }
+  sel.value = keep || (latest && latest.params_base) || sets.default;
+  if (!sel.value) sel.value = sets.default;
+  showAbout();
+}
+
+function showAbout() {
+  const s = sets && sets.sets.find((x) => x.name === $("exp-params").value);
+  $("exp-about").textContent = s ? s.description : "";
+}
+$("exp-params").onchange = showAbout;
+
+/** The running set's name, short hash and overrides, from a snapshot. */
+function showExperiment(s) {
+  if (!experimentFilled && sets) {
+    // On load, the form shows what runs (if the running set is an embedded one).
+    experimentFilled = true;
+    if (sets.sets.some((x) => x.name === s.params_base)) $("exp-params").value = s.params_base;
+    $("exp-set").value = s.set.join("\n");
+    showAbout();
+  }
+  const line = `${s.params} · ${s.params_hash.slice(0, 8)}` + (s.set.length ? ` · ${s.set.join(", ")}` : " · no overrides");
+  if (line === experimentShown) return;
+  experimentShown = line;
+  const el = $("exp-running");
+  el.textContent = line;
+  el.title = `parameter set ${s.params} (from ${s.params_base}), hash ${s.params_hash}`;
+}
+
+$("exp-reset").onclick = async () => {
+  const body = { params: $("exp-params").value, set: overrides() };
+  const box = $("exp-error");
+  const button = $("exp-reset");
+  button.disabled = true;
+  box.hidden = true; // a new try: its own answer shows
+  try {
+    const r = await api("POST", "/api/reset", body);
+    box.hidden = true;
+    box.textContent = "";
+    log(`reset to ${body.params}${body.set.length ? " with " + body.set.join(", ") : ""}: applied at step ${r.applied_at_step}`);
+  } catch (e) {
+    // Name the line of a refused override; what was typed stays for correcting.
+    const m = /^set\[(\d+)\]$/.exec(e.field || "");
+    const where = m ? `line ${Number(m[1]) + 1} (${e.field})` : e.field ? `field ${e.field}` : `${e.status || "no answer"}`;
+    box.textContent = `Not reset: ${where}: ${e.detail || e.message}`;
+    box.hidden = false;
+  } finally {
+    button.disabled = false;
+  }
+};
 
 $("pause").onclick = () => command("pause", "POST", "/api/pause");
 $("resume").onclick = () => command("resume", "POST", "/api/resume");
@@ -440,6 +524,7 @@ function onSnapshot(s) {
     (s.paused ? " · PAUSED" : "") +
     (s.recording ? ` · recording ${s.recording}` : "");
   $("psi-now").textContent = s.psi.toFixed(3);
+  showExperiment(s);
   if (syncControls) {
     // Only on (re)connection: afterwards the slider is the user's target, not a readout.
     psi.value = s.psi;
@@ -523,6 +608,7 @@ async function connect() {
     syncControls = true;
     scale = null;
     refreshInfo();
+    refreshSets();
     refreshRecordings();
     refreshMetrics();
   };
