@@ -120,12 +120,15 @@ pub fn check_params(p: &ParamSet) -> Result<(), (String, String)> {
     Ok(())
 }
 
-/// Simulated seconds per wall second of a copy of `sim` stepped for up to
-/// [`PROBE_BUDGET`] (or [`PROBE_SIM_S`] simulated); infinite if it could not step (it has
-/// fallen: the loop will not step it either).
+/// Simulated seconds per second of this thread's CPU time of a copy of `sim` stepped for
+/// up to [`PROBE_BUDGET`] of wall time (or [`PROBE_SIM_S`] simulated); infinite if it could
+/// not step (it has fallen: the loop will not step it either). CPU time, not wall time:
+/// what the set costs a core, not what another program's load leaves of it at the moment
+/// (a busy machine made wall time refuse the default set at 0.86 x real time).
 pub fn probe(sim: &Simulation) -> f64 {
     let mut s = sim.clone();
     let start = Instant::now();
+    let cpu0 = thread_cpu_s();
     let mut steps = 0u64;
     while !s.fallen() && s.time() < PROBE_SIM_S && start.elapsed() < PROBE_BUDGET {
         s.step();
@@ -134,7 +137,19 @@ pub fn probe(sim: &Simulation) -> f64 {
     if steps == 0 {
         return f64::INFINITY;
     }
-    steps as f64 * s.dt() / start.elapsed().as_secs_f64()
+    steps as f64 * s.dt() / (thread_cpu_s() - cpu0).max(1e-9)
+}
+
+/// The calling thread's CPU time (s).
+fn thread_cpu_s() -> f64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid pointer to a timespec this function owns.
+    let ok = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0;
+    assert!(ok, "CLOCK_THREAD_CPUTIME_ID is available on Linux");
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
 }
 
 /// `GET /api/limits`' view of [`PARAM_BOUNDS`]: path -> [min, max].
