@@ -19,7 +19,7 @@ pub fn file_text(name: &str) -> Result<Option<String>> {
 }
 
 /// The help of every `--params`: the embedded sets by name (a test keeps the list whole).
-pub const PARAMS_HELP: &str = "Parameter set: a JSON file, or an embedded name: physio-p10 (the default), physio-p9, physio-p3, physio-p1, spec (the paper's values), tuned, oscillator, cat-leg, cat-leg-cal, cat-leg-load, floor-p10 (`felis params --params NAME` prints one)";
+pub const PARAMS_HELP: &str = "Parameter set: a JSON file, or an embedded name: physio-p10 (the default), physio-p9, physio-p3, physio-p1, spec (the paper's values), tuned, oscillator, cat-leg, cat-leg-cal, cat-leg-load, floor-p10, floor-tendons (`felis params --params NAME` prints one)";
 
 /// A parameter set by embedded name or file.
 pub fn load_params(name: &str) -> Result<ParamSet> {

@@ -236,6 +236,7 @@ fn build_pathway(
         kp: pw.kp.clone(),
         kv: pw.kv.clone(),
         tau_ms: moss.sn_tau_ms.clone(),
+        relative_to: None,
     };
     let sn = format!("moss/{}/pathway{no}", pw.synergy.name());
     let vg = format!("{sn}/VG");

@@ -288,6 +288,18 @@ impl MuscleSet {
         }
     }
 
+    /// Each fibre's normalised length at the neutral posture with its tendon at slack
+    /// length (x0 on constant arms).
+    pub fn neutral_lengths(&self) -> [f64; 7] {
+        self.muscles.each_ref().map(|m| match &m.geometry {
+            Geometry::ConstantArms { x0, .. } => *x0,
+            Geometry::Path(_) => {
+                let (l_mt, _) = self.path(m, &self.neutral);
+                (l_mt - m.tendon_slack) / (m.l_opt * m.cos_penn)
+            }
+        })
+    }
+
     /// Lengths, speeds and forces from joint angles `q` and velocities `qd` (extension
     /// positive, rad), activations `a` and, with compliant tendons, the fibres' state.
     pub fn states(

@@ -170,3 +170,66 @@ fn the_afferents_read_through_their_calibration() {
     assert!(on > 0.05, "calibrated PF of E {on} at x_IP {x_on}");
     assert_eq!(off, 0.0, "uncalibrated PF of E {off} at x_IP {x_off}");
 }
+
+#[test]
+fn the_pep_threshold_moves_with_ips_neutral_length() {
+    // E/PF's relative_to r moves Table 3's s_off by the body's neutral x_IP (x0 on constant
+    // arms) minus r: the same run as s_off moved by hand. Ignoring it leaves s_off at 0.8.
+    use felis_sim::params::P;
+    use felis_sim::Simulation;
+    let base = ParamSet::named("physio-p10").unwrap();
+    let x0 = base.body.muscles.as_array()[0].x0.as_ref().unwrap().value;
+    let reference = P {
+        value: 0.85,
+        ..base.controller.npg.sensory["E/PF"].s_off.clone()
+    };
+    let mut relative = base.clone();
+    relative
+        .controller
+        .npg
+        .sensory
+        .get_mut("E/PF")
+        .unwrap()
+        .relative_to = Some(reference);
+    let mut by_hand = base.clone();
+    by_hand
+        .controller
+        .npg
+        .sensory
+        .get_mut("E/PF")
+        .unwrap()
+        .s_off
+        .value = 0.8 + x0 - 0.85;
+    let pf_e = |p: ParamSet| {
+        let mut sim = Simulation::new(p).unwrap();
+        let k = sim
+            .neuron_names()
+            .iter()
+            .position(|n| n == "left/npg/E/PF")
+            .unwrap();
+        sim.set_psi(0.25).unwrap();
+        (0..4000)
+            .map(|_| {
+                sim.step();
+                sim.observe().neurons[k]
+            })
+            .collect::<Vec<f64>>()
+    };
+    let (r, h, b) = (pf_e(relative), pf_e(by_hand), pf_e(base));
+    let worst = r
+        .iter()
+        .zip(&h)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-9,
+        "relative_to and s_off by hand differ by {worst}"
+    );
+    assert!(r.iter().zip(&b).any(|(a, b)| (a - b).abs() > 0.1));
+
+    let mut force = ParamSet::named("physio-p10").unwrap();
+    let sn = force.controller.npg.sensory.get_mut("E/NF").unwrap();
+    sn.relative_to = Some(sn.s_off.clone());
+    let e = force.validate().unwrap_err();
+    assert_eq!(e.path, "controller.npg.sensory.E/NF.relative_to", "{e}");
+}

@@ -103,6 +103,12 @@ pub struct SensoryP {
     pub kp: P,
     pub kv: P,
     pub tau_ms: P,
+    /// A length sensor's threshold taken relative to the body (issue 29): `s_off` is meant
+    /// at this fibre length at the neutral posture, and moves with the body's own neutral
+    /// length of the sensed muscle (`s_off + x_neutral - relative_to`). None: `s_off` as it
+    /// is, the paper's form. Older sets have none, and their JSON and hash are as before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relative_to: Option<P>,
 }
 
 /// Synapses keyed `"FROM -> TO"`; names are resolved in the scope of the owning module.
@@ -465,6 +471,12 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ),
     // physio-p10 with the force-length floor alone (issue 29 step 1; fit_paths.py likewise).
     ("floor-p10", include_str!("../../params/floor-p10.json")),
+    // floor-1's point on tendons with the PEP sensor relative to IP's neutral length: the
+    // fifth cat-leg search's start (composed from floor-1.json and tendons-p10.json).
+    (
+        "floor-tendons",
+        include_str!("../../params/floor-tendons.json"),
+    ),
 ];
 
 /// The default set's name: a body inside the physiological bounds (docs/tuning.md).
@@ -569,6 +581,14 @@ impl ParamSet {
             }
             if let Some(g) = &a.force_gain {
                 positive(g, &format!("{path}.force_gain.value"))?;
+            }
+        }
+        for (key, sn) in &self.controller.npg.sensory {
+            if sn.relative_to.is_some() && !sn.signal.starts_with("x_") {
+                return Err(err(
+                    format!("controller.npg.sensory.{key}.relative_to"),
+                    format!("needs a length signal x_<muscle>, got `{}`", sn.signal),
+                ));
             }
         }
         if let Some(f) = &self.body.muscle_model.fl_floor {

@@ -17,7 +17,7 @@ pub fn of(set: &Value, path: &str) -> Option<&'static str> {
     // The sensory neurons of Eq. 6 (NPG Table 3, MOSS pathways of Table 5, the touch
     // sensor): Kp (s - s_off) + Kv ds/dt, in the units of their signal s.
     if under("sensory") || under("pathways") || under("contact_sn") {
-        if matches!(last, "s_off" | "kp" | "kv") {
+        if matches!(last, "s_off" | "kp" | "kv" | "relative_to") {
             let parent = parents.iter().try_fold(set, |v, k| v.get(*k));
             let signal = parent?.get("signal")?.as_str()?;
             let s = match signal.split_once('_') {
@@ -27,7 +27,7 @@ pub fn of(set: &Value, path: &str) -> Option<&'static str> {
                 _ => return None,
             };
             return Some(match (last, s) {
-                ("s_off", s) => s,
+                ("s_off" | "relative_to", s) => s,
                 ("kp", "") => "",
                 ("kp", "L0") => "1/L0",
                 ("kp", _) => "1/N",

@@ -98,6 +98,29 @@ pub fn neuron_names(params: &ParamSet) -> Result<Vec<String>, ParamError> {
     Ok(leg_neuron_names(&lc))
 }
 
+/// The controller as this body's sensors read it: an NPG length sensor with `relative_to`
+/// has its threshold moved by what it reads at the neutral posture (the fibre's neutral
+/// length plus its afferent offset) minus that reference. `validate` has checked that such
+/// a sensor reads a length.
+fn thresholds_on_body(
+    c: &crate::params::ControllerParams,
+    muscles: &MuscleSet,
+    afferents: &[(f64, f64); 7],
+) -> crate::params::ControllerParams {
+    let mut c = c.clone();
+    let neutral = muscles.neutral_lengths();
+    for sn in c.npg.sensory.values_mut() {
+        let (Some(r), Some(m)) = (&sn.relative_to, sn.signal.strip_prefix("x_")) else {
+            continue;
+        };
+        if let Some(m) = Muscle::parse(m) {
+            let i = m.index();
+            sn.s_off.value += neutral[i] + afferents[i].0 - r.value;
+        }
+    }
+    c
+}
+
 /// How often the support position is sampled for speed (steps of 10 ms).
 const TRACK_EVERY_S: f64 = 0.01;
 
@@ -116,14 +139,23 @@ impl Simulation {
         })?;
         params.validate()?;
         let substeps = params.sim.controller_substeps();
-        let mut lc = LegController::new(&params.controller, dt / substeps as f64)?;
+        let muscles = MuscleSet::from_params(&params.body);
+        let afferents: [(f64, f64); 7] = std::array::from_fn(|i| {
+            let a = params.controller.afferents.get(MUSCLES[i]);
+            let v = |p: Option<&crate::params::P>, d: f64| p.map_or(d, |p| p.value);
+            (
+                v(a.and_then(|a| a.length_offset.as_ref()), 0.0),
+                v(a.and_then(|a| a.force_gain.as_ref()), 1.0),
+            )
+        });
+        let controller = thresholds_on_body(&params.controller, &muscles, &afferents);
+        let mut lc = LegController::new(&controller, dt / substeps as f64)?;
         lc.start_in(Phase::E);
         let body = Body::new(
             &params.body,
             dt,
             params.sim.solver_iterations.value as usize,
         );
-        let muscles = MuscleSet::from_params(&params.body);
         let fibres = [0, 1].map(|leg| muscles.rest(&body.joints(leg).0));
         let neuron_names = leg_neuron_names(&lc);
         let mut sim = Self {
@@ -154,14 +186,7 @@ impl Simulation {
             stall_s: params.sim.fall.stall_s.value,
             last_touch_down: None,
             mn_clip: params.controller.mn_clip.as_ref().map(|c| c.value),
-            afferents: std::array::from_fn(|i| {
-                let a = params.controller.afferents.get(MUSCLES[i]);
-                let v = |p: Option<&crate::params::P>, d: f64| p.map_or(d, |p| p.value);
-                (
-                    v(a.and_then(|a| a.length_offset.as_ref()), 0.0),
-                    v(a.and_then(|a| a.force_gain.as_ref()), 1.0),
-                )
-            }),
+            afferents,
             controller_substeps: substeps,
             toe_radius: params.body.toe_radius.value,
             mechanics: Mechanics::start(0.0),

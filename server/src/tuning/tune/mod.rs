@@ -29,9 +29,9 @@ use evaluation::evaluate;
 #[derive(clap::Args)]
 pub struct TuneArgs {
     /// Search space (free parameters, bounds, objective): an embedded name (`space`,
-    /// `space-walk`, `space-physio`, `space-physio2`, `space-physio3`, `space-physio4`, `space-physio5`, `space-physio6`, `space-physio7`,
-    /// `space-physio8`, `space-physio9`, `space-physio10`:
-    /// the files of server/tune/) or a JSON file; default `space-physio2`.
+    /// `space-walk`, `space-physio` and `space-physio2` to `space-physio10`, the cat-leg
+    /// searches `space-catleg1` to `space-catleg3`, `space-floor1`, `space-tendons1`: the
+    /// files of server/tune/) or a JSON file; default `space-physio2`.
     #[arg(long, value_name = "NAME|FILE")]
     pub space: Option<String>,
     /// Number of candidate evaluations (whole generations; the start and the result are

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// The shipped search spaces (`server/tune/`), embedded so `--space NAME` works from any
 /// folder.
-pub const SPACES: [(&str, &str); 16] = [
+pub const SPACES: [(&str, &str); 17] = [
     ("space", include_str!("../../../tune/space.json")),
     ("space-walk", include_str!("../../../tune/space-walk.json")),
     (
@@ -72,6 +72,11 @@ pub const SPACES: [(&str, &str); 16] = [
     (
         "space-floor1",
         include_str!("../../../tune/space-floor1.json"),
+    ),
+    // The fifth: space-floor1's values on floor-tendons (tendons and the PEP rule too).
+    (
+        "space-tendons1",
+        include_str!("../../../tune/space-tendons1.json"),
     ),
 ];
 
