@@ -331,14 +331,46 @@ async fn limbs_lie_where_the_state_puts_them(
 /// Fail at once, with the page's message, if the experiment's reset was refused (on a
 /// loaded machine the server's 100 ms probe may find a set slower than real time).
 async fn refused(c: &Client) {
-    let v = js(
-        c,
-        "const e = document.getElementById('exp-error'); return e.hidden ? null : e.innerText",
-    )
-    .await;
-    if let Some(e) = v.as_str() {
+    if let Some(e) = exp_error(c).await {
         panic!("the reset was refused: {e}");
     }
+}
+
+/// The message beside the experiment's controls, if one shows.
+async fn exp_error(c: &Client) -> Option<String> {
+    let script =
+        "const e = document.getElementById('exp-error'); return e.hidden ? null : e.innerText";
+    js(c, script).await.as_str().map(str::to_string)
+}
+
+/// Pick `name` and type `set` (one override a line) in the experiment group, reset, and
+/// wait for the server to run it and the page to name it; the server's state.
+async fn run_set(c: &Client, server: &Server, name: &str, set: &[&str]) -> Value {
+    c.find(Locator::Id("exp-params"))
+        .await
+        .unwrap()
+        .select_by_value(name)
+        .await
+        .unwrap();
+    let field = c.find(Locator::Id("exp-set")).await.unwrap();
+    field.clear().await.unwrap();
+    field.send_keys(&set.join("\n")).await.unwrap();
+    click(c, Locator::Id("exp-reset")).await;
+    let running = format!("{name}+set");
+    let s = until(&format!("the server to run {running}"), || async {
+        refused(c).await;
+        let s = server.get("/api/state");
+        (s["params"] == running.as_str()).then_some(s)
+    })
+    .await;
+    assert_eq!(s["set"], json!(set));
+    let hash = &s["params_hash"].as_str().unwrap()[..8];
+    let want = format!("{running} · {hash} · {}", set.join(", "));
+    until("the page to name the running set", || async {
+        (text(c, "#exp-running").await == want).then_some(())
+    })
+    .await;
+    s
 }
 
 /// The experiment group: the embedded sets to pick from, the running set's line (name,
@@ -375,40 +407,16 @@ async fn picks_the_experiment(c: &Client, server: &Server) {
     let own = fmax();
 
     // Another set and a value: the server runs them, the page names them.
-    c.find(Locator::Id("exp-params"))
-        .await
-        .unwrap()
-        .select_by_value("physio-p9")
-        .await
-        .unwrap();
-    let field = c.find(Locator::Id("exp-set")).await.unwrap();
-    field.send_keys("body.muscles.PB.fmax=61\n").await.unwrap();
-    click(c, Locator::Id("exp-reset")).await;
-    let s = until("the server to run physio-p9+set", || async {
-        refused(c).await;
-        let s = server.get("/api/state");
-        (s["params"] == "physio-p9+set").then_some(s)
-    })
-    .await;
-    assert_eq!(s["set"], json!(["body.muscles.PB.fmax=61"]));
+    let s = run_set(c, server, "physio-p9", &["body.muscles.PB.fmax=61"]).await;
     assert_eq!(fmax(), 61.0);
-    let want = format!("physio-p9+set · {} · body.muscles.PB.fmax=61", short(&s));
-    until("the page to name the new set", || async {
-        (text(c, "#exp-running").await == want).then_some(())
-    })
-    .await;
 
     // A bad path on the second line: refused beside the control, naming the line; the
     // text stays, the run goes on.
-    field.send_keys("body.muscles.PB.fmaxx=60").await.unwrap();
+    let field = c.find(Locator::Id("exp-set")).await.unwrap();
+    field.send_keys("\nbody.muscles.PB.fmaxx=60").await.unwrap();
     click(c, Locator::Id("exp-reset")).await;
     let err = until("the error beside the control", || async {
-        let v = js(
-            c,
-            "const e = document.getElementById('exp-error'); return e.hidden ? null : e.innerText",
-        )
-        .await;
-        v.as_str().map(str::to_string)
+        exp_error(c).await
     })
     .await;
     assert!(
@@ -422,29 +430,14 @@ async fn picks_the_experiment(c: &Client, server: &Server) {
     assert_eq!(server.get("/api/state")["params_hash"], s["params_hash"]);
 
     // Back to the default set, PB's own force as an override: the error goes.
-    c.find(Locator::Id("exp-params"))
-        .await
-        .unwrap()
-        .select_by_value("physio-p10")
-        .await
-        .unwrap();
-    field.clear().await.unwrap();
-    let set = format!("body.muscles.PB.fmax={own}");
-    field.send_keys(&set).await.unwrap();
-    click(c, Locator::Id("exp-reset")).await;
-    let s = until("the server to run physio-p10+set", || async {
-        refused(c).await;
-        let s = server.get("/api/state");
-        (s["params"] == "physio-p10+set").then_some(s)
-    })
+    run_set(
+        c,
+        server,
+        "physio-p10",
+        &[&format!("body.muscles.PB.fmax={own}")],
+    )
     .await;
-    assert_eq!(s["set"], json!([set]));
     assert_eq!(fmax(), own);
-    let want = format!("physio-p10+set · {} · {set}", short(&s));
-    until("the page to name the default set", || async {
-        (text(c, "#exp-running").await == want).then_some(())
-    })
-    .await;
     assert_eq!(
         js(c, "return document.getElementById('exp-error').hidden").await,
         true

@@ -511,8 +511,9 @@ pub struct ExportArgs {
 /// `felis export`: the recording's trace table, with what made it in its metadata.
 pub fn export(a: ExportArgs) -> Result<()> {
     let ExportArgs { recording, out } = a;
-    let mut table = table::from_recording(&recording)?;
-    let property = |entity, field| table::recording_property(&recording, entity, field);
+    let rrd = table::Recording::open(&recording)?;
+    let mut table = rrd.traces()?;
+    let property = |entity, field| rrd.property(entity, field);
     // The provenance of a run's table, with the set as the recording names it (its
     // overrides are in the recording's command line).
     table.metadata = vec![(

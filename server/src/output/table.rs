@@ -301,23 +301,48 @@ type Engine = rerun::dataframe::QueryEngine<rerun::dataframe::StorageEngine>;
 /// A trace column's source in a recording: its entity and the index in its scalars.
 type Source = (String, usize);
 
-/// A recording's traces as the trace table (`felis export`): one row per step the
-/// recording logged traces at (its trace rate), the columns of `felis run --trace` with
-/// the same values (`rerun_log` logs the same `CHANNELS`), `t` to the nanosecond of the
-/// recording's `sim_time`, and a column per neuron the recording traced.
-pub fn from_recording(path: &std::path::Path) -> Result<Table> {
+/// An `.rrd` file read once (`felis export`): its recording's store, queried for the traces
+/// and for the properties that say what made it.
+pub struct Recording {
+    path: std::path::PathBuf,
+    engine: Engine,
+}
+
+impl Recording {
+    pub fn open(path: &std::path::Path) -> Result<Self> {
+        use rerun::dataframe::{ChunkStoreConfig, QueryEngine, StoreKind};
+        let engine = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, path)
+            .with_context(|| format!("reading {}", path.display()))?
+            .into_iter()
+            .find(|(id, _)| id.kind() == StoreKind::Recording)
+            .map(|(_, e)| e)
+            .ok_or_else(|| anyhow::anyhow!("{}: no recording in the file", path.display()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            engine,
+        })
+    }
+
+    /// The recording's traces as the trace table: one row per step it logged traces at
+    /// (its trace rate), the columns of `felis run --trace` with the same values
+    /// (`rerun_log` logs the same `CHANNELS`), `t` to the nanosecond of its `sim_time`, and
+    /// a column per neuron it traced.
+    pub fn traces(&self) -> Result<Table> {
+        traces(&self.path, &self.engine)
+    }
+
+    /// A text property (`rerun_log::describe_recording`): `field` of the
+    /// `__properties/ENTITY` entity, as `params`' `name` and `hash`.
+    pub fn property(&self, entity: &str, field: &str) -> Result<String> {
+        property(&self.path, &self.engine, entity, field)
+    }
+}
+
+fn traces(path: &std::path::Path, engine: &Engine) -> Result<Table> {
     use arrow_array::cast::AsArray;
     use arrow_array::types::{DurationNanosecondType, Float64Type, Int64Type};
     use arrow_array::Array;
-    use rerun::dataframe::{ChunkStoreConfig, QueryEngine, StoreKind};
     let at = |e: String| anyhow::anyhow!("{}: {e}", path.display());
-    let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, path)
-        .with_context(|| format!("reading {}", path.display()))?;
-    let engine = engines
-        .iter()
-        .find(|(id, _)| id.kind() == StoreKind::Recording)
-        .map(|(_, e)| e)
-        .ok_or_else(|| at("no recording in the file".into()))?;
     let (neurons, sources) = trace_sources(engine)?;
     let mut table = Table {
         columns: trace_columns(&neurons),
@@ -472,23 +497,12 @@ fn trace_positions(
     Ok((t_col, step_col, cols))
 }
 
-/// A text property of a recording (`rerun_log::describe_recording`): `field` of the
-/// `__properties/ENTITY` entity, as `params`' `name` and `hash`.
-pub fn recording_property(path: &std::path::Path, entity: &str, field: &str) -> Result<String> {
+fn property(path: &std::path::Path, engine: &Engine, entity: &str, field: &str) -> Result<String> {
     use arrow_array::cast::AsArray;
     use arrow_array::Array;
     use rerun::dataframe::external::re_chunk_store::ColumnDescriptor;
-    use rerun::dataframe::{
-        ChunkStoreConfig, EntityPath, QueryEngine, QueryExpression, StoreKind, ViewContentsSelector,
-    };
-    let engines = QueryEngine::from_rrd_filepath(&ChunkStoreConfig::DEFAULT, path)
-        .with_context(|| format!("reading {}", path.display()))?;
+    use rerun::dataframe::{EntityPath, QueryExpression, ViewContentsSelector};
     let missing = || anyhow::anyhow!("{}: no property {entity}.{field}", path.display());
-    let engine = engines
-        .iter()
-        .find(|(id, _)| id.kind() == StoreKind::Recording)
-        .map(|(_, e)| e)
-        .ok_or_else(missing)?;
     let contents = [(
         EntityPath::parse_forgiving(&format!("__properties/{entity}")),
         None,
