@@ -1482,13 +1482,26 @@ fn a_taken_port_is_named_with_its_holder() {
             format!("--viewer-port {viewer}: the port is taken, by "),
         ),
     ] {
-        let r = Command::new(env!("CARGO_BIN_EXE_felis"))
+        // Each must be refused at start-up: a server that starts instead would run on, so
+        // it is given 30 s and then stopped, which fails the test rather than hangs it.
+        let mut child = Command::new(env!("CARGO_BIN_EXE_felis"))
             .arg("serve")
             .args(&args)
-            .output()
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
             .unwrap();
+        let started = std::time::Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if started.elapsed() > std::time::Duration::from_secs(30) {
+                child.kill().unwrap();
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        let r = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&r.stderr);
-        assert_eq!(r.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(r.status.code(), Some(1), "{args:?} was not refused: {err}");
         assert!(
             r.stdout.is_empty(),
             "{}",
