@@ -1642,6 +1642,17 @@ fn a_reset_sets_values_by_path_and_the_state_names_the_set() {
     assert_eq!(s["set"], json!([cli]));
     assert_eq!(s["params_hash"], run["provenance"]["params_hash"], "{run}");
     assert_eq!(s["params_hash"].as_str(), Some(&*fnv1a(&params_text(&srv))));
+    // The same override by a reset is the same set, with the same hash.
+    srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
+    srv.ok(
+        "POST",
+        "/api/reset",
+        json!({"params": "physio-p10", "set": [cli]}),
+    );
+    assert_eq!(
+        srv.get("/api/state")["params_hash"],
+        run["provenance"]["params_hash"]
+    );
 
     // Another set, with two overrides: the last of a path takes.
     srv.ok("POST", "/api/reset", json!({"params": "tuned"}));
@@ -1657,7 +1668,7 @@ fn a_reset_sets_values_by_path_and_the_state_names_the_set() {
     assert_eq!(fmax["value"], 62.5, "{fmax}");
     assert_eq!(
         fmax["ref"],
-        format!("set by POST /api/reset (was {was})"),
+        format!("an override PATH=VALUE (--set or POST /api/reset's set) (was {was})"),
         "{fmax}"
     );
     let s = srv.get("/api/state");

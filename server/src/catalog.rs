@@ -72,13 +72,14 @@ pub struct SetArgs {
     pub set: Vec<String>,
 }
 
-/// What the `ref` of a value set by `--set` says.
-pub const CLI_SET_ORIGIN: &str = "--set on the command line";
+/// What the `ref` of an overridden value says, wherever it was set (`--set`, a reset's
+/// `set`): one text, so that the same overrides give the same set and hash by either way.
+pub const SET_ORIGIN: &str = "an override PATH=VALUE (--set or POST /api/reset's set)";
 
 impl SetArgs {
     /// `params` with the overrides.
     pub fn apply(&self, params: ParamSet) -> Result<ParamSet> {
-        apply_set(params, &self.set, CLI_SET_ORIGIN).map_err(|e| anyhow::anyhow!("--set {e}"))
+        apply_set(params, &self.set, SET_ORIGIN).map_err(|e| anyhow::anyhow!("--set {e}"))
     }
 }
 

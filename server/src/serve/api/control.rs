@@ -150,9 +150,6 @@ pub(super) struct ResetReq {
     set: Option<Vec<String>>,
 }
 
-/// What a value set by `POST /api/reset`'s `set` says in its `ref`.
-pub const API_SET_ORIGIN: &str = "set by POST /api/reset";
-
 #[utoipa::path(post, path = "/api/reset", operation_id = "resetSimulation", summary = "Reset the simulation, with the current or another parameter set and overrides", security((), ("bearer" = [])), request_body(content = ResetReq, description = "optional"), responses((status = 200, body = Applied), (status = 400, description = "malformed JSON", body = ErrorBody), (status = 401, description = "a token is configured and this request lacks it", body = ErrorBody), (status = 413, description = "body over 256 kB", body = ErrorBody), (status = 422, description = "an invalid value, or a set the live loop cannot run (outside `GET /api/limits`' `params` bounds, or slower than real time in a 100 ms probe); `field` names it: `params`, `params.PATH`, or `set[i]` for the override at fault", body = ErrorBody), (status = 503, description = "the simulation loop has stopped (shutting down)", body = ErrorBody)))]
 pub(super) async fn reset(
     State(st): State<AppState>,
@@ -192,7 +189,7 @@ pub(super) async fn reset(
         },
         Some(base) => {
             let set = r.set.unwrap_or_default();
-            Chosen::new(base, set, API_SET_ORIGIN).map_err(|e| {
+            Chosen::new(base, set, crate::catalog::SET_ORIGIN).map_err(|e| {
                 let field = e.index.map_or("set".to_string(), |i| format!("set[{i}]"));
                 ApiError::invalid(&field, e.message)
             })?

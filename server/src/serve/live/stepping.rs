@@ -85,7 +85,7 @@ impl Loop {
         let chosen = Chosen::new(
             opts.params.clone(),
             opts.set.clone(),
-            crate::catalog::CLI_SET_ORIGIN,
+            crate::catalog::SET_ORIGIN,
         )
         .map_err(|e| anyhow::anyhow!("--set {e}"))?;
         let sim = new_sim(&chosen.params, opts.psi)?;
