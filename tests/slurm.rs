@@ -452,7 +452,14 @@ fn a_sweep_stopped_by_sigterm_cancels_its_array_and_resumes_keeping_the_finished
         )),
         "{log}"
     );
-    let script = std::fs::read_to_string(folder.join("attempt-0.sh")).unwrap();
+    // The stopped run's script stays; the resumed one is the next attempt and holds only
+    // the runs that had not finished.
+    let first = std::fs::read_to_string(folder.join("attempt-0.sh")).unwrap();
+    assert!(
+        (0..4).all(|i| first.contains(&format!("task-{i}.out"))),
+        "{first}"
+    );
+    let script = std::fs::read_to_string(folder.join("attempt-1.sh")).unwrap();
     for (i, text) in &kept {
         assert!(!script.contains(&format!("task-{i}.out")), "{script}");
         let now = std::fs::read_to_string(folder.join(format!("task-{i}.out"))).unwrap();

@@ -243,13 +243,20 @@ impl Slurm {
             );
         }
         let mut failures: Vec<Failure> = Vec::new();
-        for attempt in 0..=self.args.slurm_retries {
+        // A resumed run numbers its attempts after the earlier run's, so that their
+        // scripts and logs stay for a look.
+        let first = (0..)
+            .find(|n| !dir.join(format!("attempt-{n}.sh")).exists())
+            .expect("a free attempt number");
+        let mut attempt = first;
+        for retry in 0..=self.args.slurm_retries {
             if pending.is_empty() {
                 break;
             }
-            if attempt > 0 {
+            attempt = first + retry;
+            if retry > 0 {
                 eprintln!(
-                    "slurm: {name}: {} of {} tasks left no result ({}); resubmitting (retry {attempt} of {})",
+                    "slurm: {name}: {} of {} tasks left no result ({}); resubmitting (retry {retry} of {})",
                     pending.len(),
                     tasks.len(),
                     failures
@@ -289,7 +296,7 @@ impl Slurm {
                 failures.len(),
                 tasks.len(),
                 self.args.slurm_retries + 1,
-                self.failure_lines(dir, tasks, &failures)
+                self.failure_lines(dir, tasks, &failures, attempt)
             );
         }
         Ok(results.into_iter().flatten().collect())
@@ -297,8 +304,13 @@ impl Slurm {
 
     /// Each failed task: its command line, why, and the end of its last attempt's log and
     /// of its array element's (where Slurm writes, e.g., that the time limit was hit).
-    fn failure_lines(&self, dir: &Path, tasks: &[Vec<String>], failures: &[Failure]) -> String {
-        let attempt = self.args.slurm_retries;
+    fn failure_lines(
+        &self,
+        dir: &Path,
+        tasks: &[Vec<String>],
+        failures: &[Failure],
+        attempt: usize,
+    ) -> String {
         let lines: Vec<String> = failures
             .iter()
             .map(|f| {
