@@ -3,7 +3,7 @@
 //! must equal the same work on this machine's cores, in batches too; a killed task is
 //! retried; a task that always fails is reported without hanging the driver or harming
 //! the checkpoint; a SIGTERM cancels the array and the same command resumes, keeping the
-//! finished runs.
+//! finished runs; a SIGKILLed driver's array is named, not raced.
 use serde_json::Value;
 mod common;
 use common::*;
@@ -467,5 +467,71 @@ fn a_sweep_stopped_by_sigterm_cancels_its_array_and_resumes_keeping_the_finished
     }
     let local = ok(felis_within(&sweep_args("0.1:0.25:0.05", "3", &[]), limit));
     assert_eq!(runs(&resumed), runs(&local));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A driver killed without a chance to cancel (SIGKILL) leaves its array running; the same
+/// command is then refused, naming the job, until it ends, so that two drivers never race
+/// for one folder's files. Once cancelled, the command runs the sweep again.
+#[test]
+fn a_sigkilled_drivers_array_is_named_and_not_raced() {
+    let dir = temp_dir("slurm-sigkill");
+    let folder = dir.join("sweep");
+    let limit = Duration::from_secs(600);
+    let a = sweep_args(
+        "0.1:0.25:0.05",
+        "3",
+        &[
+            "--executor",
+            "slurm",
+            "--slurm-dir",
+            &path(&dir),
+            "--slurm-array-size",
+            "1",
+        ],
+    );
+    let mut driver = spawn_felis(&a);
+    let t0 = Instant::now();
+    let job = loop {
+        if let Ok(job) = std::fs::read_to_string(folder.join("job.txt")) {
+            break job.trim().to_string();
+        }
+        assert!(t0.elapsed() < limit, "no job submitted");
+        assert!(driver.try_wait().unwrap().is_none(), "the sweep ended");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    driver.kill().unwrap();
+    driver.wait().unwrap();
+    let again = felis_within(&a, limit);
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(again.status.code(), Some(1), "not refused: {err}");
+    assert!(
+        err.contains(&format!("slurm: job {job}, submitted into"))
+            && err.contains(&format!("`scancel {job}`")),
+        "{err}"
+    );
+    let st = Command::new("scancel")
+        .arg(&job)
+        .env("SLURM_CONF", slurm_conf())
+        .status();
+    assert!(st.unwrap().success());
+    let t1 = Instant::now();
+    loop {
+        let q = Command::new("squeue")
+            .args(["-h", "-j", &job, "-o", "%T"])
+            .env("SLURM_CONF", slurm_conf())
+            .output()
+            .unwrap();
+        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
+            break;
+        }
+        assert!(
+            t1.elapsed() < Duration::from_secs(30),
+            "job {job} still queued"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let resumed = ok(felis_within(&a, limit));
+    assert_eq!(runs(&resumed).len(), 4);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -21,6 +21,8 @@ const MAX_ELEMENTS: usize = 1000;
 const SLICE: Duration = Duration::from_millis(100);
 /// The work a folder holds (see [`Slurm::folder`]).
 const MANIFEST: &str = "manifest.txt";
+/// The id of the last job array submitted into a work folder.
+const JOB: &str = "job.txt";
 
 #[derive(Clone, Copy, Default, PartialEq, ValueEnum)]
 pub enum Executor {
@@ -172,6 +174,17 @@ impl Slurm {
     /// any other is emptied.
     pub fn folder(&self, name: &str, work: &str) -> Result<PathBuf> {
         let d = self.dir.join(name);
+        // A driver killed without cancelling (SIGKILL, a lost login node) leaves its array
+        // running: a second one into the same folder would race it for the same files.
+        if let Ok(job) = std::fs::read_to_string(d.join(JOB)) {
+            let job = job.trim();
+            if let Ok(Some(state)) = listed(job) {
+                bail!(
+                    "slurm: job {job}, submitted into {} by an earlier felis, is still {state}: that driver ended without cancelling it; wait for it to end or `scancel {job}`, then run this again",
+                    d.display()
+                );
+            }
+        }
         let manifest = format!("{}\n{work}\n", self.binary());
         let m = d.join(MANIFEST);
         if std::fs::read_to_string(&m).is_ok_and(|old| old == manifest) {
@@ -272,6 +285,8 @@ impl Slurm {
             std::fs::write(&script, self.script(dir, tasks, &pending, attempt))
                 .with_context(|| format!("writing {}", script.display()))?;
             let job = self.submit(&script, dir, name, pending.len().div_ceil(batch), attempt)?;
+            std::fs::write(dir.join(JOB), format!("{job}\n"))
+                .with_context(|| format!("writing {}", dir.join(JOB).display()))?;
             self.wait(&job, name, dir)?;
             failures.clear();
             for (k, &i) in pending.iter().enumerate() {
@@ -451,18 +466,8 @@ impl Slurm {
         let mut cancelled = false;
         loop {
             self.check_signal(name, Some(job), dir)?;
-            let q = Command::new("squeue")
-                .args(["-h", "-j", job, "-o", "%T"])
-                .output();
-            match q {
-                Ok(o) if o.status.success() && o.stdout.iter().all(u8::is_ascii_whitespace) => {
-                    return Ok(())
-                }
-                // Once purged, squeue no longer knows the job: it is over.
-                Ok(o) if String::from_utf8_lossy(&o.stderr).contains("Invalid job id") => {
-                    return Ok(())
-                }
-                _ => {}
+            if let Ok(None) = listed(job) {
+                return Ok(());
             }
             if !cancelled && Instant::now() > deadline {
                 eprintln!(
@@ -482,6 +487,26 @@ impl Slurm {
                 std::thread::sleep(SLICE.min(next.saturating_duration_since(Instant::now())));
             }
         }
+    }
+}
+
+/// What the queue says of a job: None once it is over (no longer listed, or purged), its
+/// elements' states while listed (e.g. "RUNNING PENDING"), Err when squeue cannot tell.
+fn listed(job: &str) -> Result<Option<String>, ()> {
+    let o = Command::new("squeue")
+        .args(["-h", "-j", job, "-o", "%T"])
+        .output()
+        .map_err(|_| ())?;
+    let text = String::from_utf8_lossy(&o.stdout);
+    if o.status.success() {
+        let mut states: Vec<&str> = text.split_whitespace().collect();
+        states.sort_unstable();
+        states.dedup();
+        Ok((!states.is_empty()).then(|| states.join(" ").to_lowercase()))
+    } else if String::from_utf8_lossy(&o.stderr).contains("Invalid job id") {
+        Ok(None)
+    } else {
+        Err(())
     }
 }
 
