@@ -535,3 +535,58 @@ fn a_sigkilled_drivers_array_is_named_and_not_raced() {
     assert_eq!(runs(&resumed).len(), 4);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A search stopped (SIGTERM) within a generation resumes from its checkpoint with the same
+/// candidates, bit for bit, so the generation's finished candidates are kept, not run
+/// again, and the search ends as an uninterrupted one does.
+#[test]
+fn a_search_stopped_mid_generation_resumes_keeping_its_finished_candidates() {
+    let dir = temp_dir("slurm-tune-resume");
+    let space = tiny_space(&dir);
+    let (local, cluster) = (dir.join("local/t.json"), dir.join("cluster/t.json"));
+    let limit = Duration::from_secs(600);
+    ok(felis_within(&tune_args(&space, &local, "12", &[]), limit));
+    let slurm = ["--executor", "slurm", "--slurm-array-size", "1"];
+    let mut driver = spawn_felis(&tune_args(&space, &cluster, "12", &slurm));
+    let gen2 = dir.join("cluster/t.slurm/gen-0002");
+    // A task's stdout file exists from its start; a finished one holds its evaluation.
+    let finished = || {
+        (0..6)
+            .filter(|i| {
+                std::fs::read_to_string(gen2.join(format!("task-{i}.out")))
+                    .is_ok_and(|t| serde_json::from_str::<Value>(&t).is_ok())
+            })
+            .count()
+    };
+    let t0 = Instant::now();
+    while finished() == 0 {
+        assert!(
+            t0.elapsed() < limit,
+            "no candidate of generation 2 finished"
+        );
+        assert!(driver.try_wait().unwrap().is_none(), "the search ended");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let st = Command::new("kill")
+        .args(["-TERM", &driver.id().to_string()])
+        .status();
+    assert!(st.unwrap().success());
+    let out = driver.wait_with_output().unwrap();
+    assert!(!out.status.success());
+    let kept = finished();
+    assert!((1..6).contains(&kept), "{kept} of 6 finished");
+    let resume: Vec<&str> = slurm.iter().copied().chain(["--resume"]).collect();
+    let resumed = ok(felis_within(
+        &tune_args(&space, &cluster, "12", &resume),
+        limit,
+    ));
+    let log = String::from_utf8_lossy(&resumed.stderr);
+    assert!(
+        log.contains(&format!("{kept} of 6 tasks kept from an earlier run")),
+        "{log}"
+    );
+    let (a, b) = (search_result(&local), search_result(&cluster));
+    assert_eq!(a.0, b.0, "the tuned sets differ");
+    assert_eq!(a.1, b.1, "the checkpoints differ");
+    let _ = std::fs::remove_dir_all(&dir);
+}
