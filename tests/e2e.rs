@@ -1759,3 +1759,38 @@ fn a_reset_sets_values_by_path_and_the_state_names_the_set() {
         assert!(names.contains(&name), "{names:?}");
     }
 }
+
+/// Progress bars draw on a terminal (a pseudo-terminal from util-linux's `script`, as a
+/// user's shell gives) and stay out of a pipe, where they would garble logs: the simulated
+/// seconds of `run`, the pushes and Psi steps of `robustness` (as `accept` counts them).
+#[test]
+fn progress_draws_on_a_terminal_and_not_into_a_pipe() {
+    let bin = env!("CARGO_BIN_EXE_felis");
+    let on_terminal = |args: &str| {
+        let o = Command::new("script")
+            .args(["-qefc", &format!("{bin} {args}"), "/dev/null"])
+            .output()
+            .expect("util-linux's script");
+        assert!(o.status.success(), "{args}");
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let run = "run --psi 0.2 --duration 6 --warmup 1";
+    let scan =
+        "robustness --psi 0.3 --phases 1 --impulses 0.5 --psi-steps 0.05,0.25 --psi-step-phases 1";
+    let shown = on_terminal(run);
+    assert!(shown.contains("/6 simulated s"), "{shown}");
+    let shown = on_terminal(scan);
+    assert!(
+        shown.contains("pushes") && shown.contains("4/4") && shown.contains("Psi steps"),
+        "{shown}"
+    );
+    for args in [run, scan] {
+        let r = felis(&args.split(' ').collect::<Vec<_>>());
+        assert!(r.status.success(), "{args}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(
+            !err.contains("simulated s") && !err.contains("left)"),
+            "{err}"
+        );
+    }
+}
