@@ -370,45 +370,91 @@ fn finished_runs(folder: &Path) -> Vec<(usize, String)> {
         .collect()
 }
 
-#[test]
-fn a_sweep_stopped_by_sigterm_cancels_its_array_and_resumes_keeping_the_finished_runs() {
-    let dir = temp_dir("slurm-resume");
-    let folder = dir.join("sweep");
-    let limit = Duration::from_secs(600);
-    // One array element at a time, so that the first run ends long before the last.
-    let a = sweep_args(
+/// The 4-run sweep on the cluster, its work folder in `dir`, one array element at a time so
+/// that the first run ends long before the last.
+fn one_at_a_time_sweep(dir: &Path) -> Vec<String> {
+    sweep_args(
         "0.1:0.25:0.05",
         "3",
         &[
             "--executor",
             "slurm",
             "--slurm-dir",
-            &path(&dir),
+            &path(dir),
             "--slurm-array-size",
             "1",
         ],
-    );
-    let mut driver = spawn_felis(&a);
+    )
+}
+
+/// Wait for `ready` to give a value while `driver` still runs, at most `limit`.
+fn while_running<T>(
+    driver: &mut std::process::Child,
+    limit: Duration,
+    what: &str,
+    mut ready: impl FnMut() -> Option<T>,
+) -> T {
     let t0 = Instant::now();
-    while finished_runs(&folder).is_empty() {
-        assert!(t0.elapsed() < limit, "no run finished");
-        assert!(driver.try_wait().unwrap().is_none(), "the sweep ended");
+    loop {
+        if let Some(v) = ready() {
+            return v;
+        }
+        assert!(t0.elapsed() < limit, "{what}: not within {limit:?}");
+        assert!(
+            driver.try_wait().unwrap().is_none(),
+            "{what}: felis ended first"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// SIGTERM the driver: it must end within 5 s, and fail.
+fn sigterm(mut driver: std::process::Child) -> Output {
     let st = Command::new("kill")
         .args(["-TERM", &driver.id().to_string()])
         .status();
     assert!(st.unwrap().success());
-    let t1 = Instant::now();
+    let t0 = Instant::now();
     while driver.try_wait().unwrap().is_none() {
         assert!(
-            t1.elapsed() < Duration::from_secs(5),
+            t0.elapsed() < Duration::from_secs(5),
             "the driver ignored SIGTERM"
         );
         std::thread::sleep(Duration::from_millis(20));
     }
     let out = driver.wait_with_output().unwrap();
     assert!(!out.status.success());
+    out
+}
+
+/// Wait, at most `within`, for the queue to no longer list `job`.
+fn until_unlisted(job: &str, within: Duration) {
+    let t0 = Instant::now();
+    loop {
+        let q = Command::new("squeue")
+            .args(["-h", "-j", job, "-o", "%T"])
+            .env("SLURM_CONF", slurm_conf())
+            .output()
+            .unwrap();
+        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
+            return;
+        }
+        assert!(t0.elapsed() < within, "job {job} still queued");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn a_sweep_stopped_by_sigterm_cancels_its_array_and_resumes_keeping_the_finished_runs() {
+    let dir = temp_dir("slurm-resume");
+    let folder = dir.join("sweep");
+    let limit = Duration::from_secs(600);
+    let a = one_at_a_time_sweep(&dir);
+    let mut driver = spawn_felis(&a);
+    while_running(&mut driver, limit, "a run to finish", || {
+        (!finished_runs(&folder).is_empty()).then_some(())
+    });
+    let out = sigterm(driver);
     let log = String::from_utf8_lossy(&out.stderr);
     let job = log
         .split("submitted job ")
@@ -423,22 +469,7 @@ fn a_sweep_stopped_by_sigterm_cancels_its_array_and_resumes_keeping_the_finished
         "{log}"
     );
     // The array is gone from the queue, its unstarted runs never run.
-    let t2 = Instant::now();
-    loop {
-        let q = Command::new("squeue")
-            .args(["-h", "-j", &job, "-o", "%T"])
-            .env("SLURM_CONF", slurm_conf())
-            .output()
-            .unwrap();
-        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
-            break;
-        }
-        assert!(
-            t2.elapsed() < Duration::from_secs(10),
-            "job {job} still queued"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    until_unlisted(&job, Duration::from_secs(10));
     let kept = finished_runs(&folder);
     assert!(kept.len() < 4, "every run finished: nothing was cancelled");
     // The same command again: the finished runs are kept, not run again, and the sweep
@@ -478,28 +509,12 @@ fn a_sigkilled_drivers_array_is_named_and_not_raced() {
     let dir = temp_dir("slurm-sigkill");
     let folder = dir.join("sweep");
     let limit = Duration::from_secs(600);
-    let a = sweep_args(
-        "0.1:0.25:0.05",
-        "3",
-        &[
-            "--executor",
-            "slurm",
-            "--slurm-dir",
-            &path(&dir),
-            "--slurm-array-size",
-            "1",
-        ],
-    );
+    let a = one_at_a_time_sweep(&dir);
     let mut driver = spawn_felis(&a);
-    let t0 = Instant::now();
-    let job = loop {
-        if let Ok(job) = std::fs::read_to_string(folder.join("job.txt")) {
-            break job.trim().to_string();
-        }
-        assert!(t0.elapsed() < limit, "no job submitted");
-        assert!(driver.try_wait().unwrap().is_none(), "the sweep ended");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let job = while_running(&mut driver, limit, "a job to be submitted", || {
+        let job = std::fs::read_to_string(folder.join("job.txt")).ok()?;
+        Some(job.trim().to_string())
+    });
     driver.kill().unwrap();
     driver.wait().unwrap();
     let again = felis_within(&a, limit);
@@ -515,22 +530,7 @@ fn a_sigkilled_drivers_array_is_named_and_not_raced() {
         .env("SLURM_CONF", slurm_conf())
         .status();
     assert!(st.unwrap().success());
-    let t1 = Instant::now();
-    loop {
-        let q = Command::new("squeue")
-            .args(["-h", "-j", &job, "-o", "%T"])
-            .env("SLURM_CONF", slurm_conf())
-            .output()
-            .unwrap();
-        if String::from_utf8_lossy(&q.stdout).trim().is_empty() {
-            break;
-        }
-        assert!(
-            t1.elapsed() < Duration::from_secs(30),
-            "job {job} still queued"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    until_unlisted(&job, Duration::from_secs(30));
     let resumed = ok(felis_within(&a, limit));
     assert_eq!(runs(&resumed).len(), 4);
     let _ = std::fs::remove_dir_all(&dir);
@@ -558,21 +558,10 @@ fn a_search_stopped_mid_generation_resumes_keeping_its_finished_candidates() {
             })
             .count()
     };
-    let t0 = Instant::now();
-    while finished() == 0 {
-        assert!(
-            t0.elapsed() < limit,
-            "no candidate of generation 2 finished"
-        );
-        assert!(driver.try_wait().unwrap().is_none(), "the search ended");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let st = Command::new("kill")
-        .args(["-TERM", &driver.id().to_string()])
-        .status();
-    assert!(st.unwrap().success());
-    let out = driver.wait_with_output().unwrap();
-    assert!(!out.status.success());
+    while_running(&mut driver, limit, "a candidate of generation 2", || {
+        (finished() > 0).then_some(())
+    });
+    sigterm(driver);
     let kept = finished();
     assert!((1..6).contains(&kept), "{kept} of 6 finished");
     let resume: Vec<&str> = slurm.iter().copied().chain(["--resume"]).collect();
