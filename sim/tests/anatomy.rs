@@ -138,12 +138,30 @@ fn the_tendon_switch_is_not_ignored() {
     assert!(differ >= 3, "compliant {a:?} vs rigid {b:?}");
 }
 
+/// The left leg's PF of E (the PEP sensor) and its x_IP after each of `steps` steps at Psi
+/// 0.25, from the start.
+fn pf_e(p: ParamSet, steps: usize) -> Vec<(f64, f64)> {
+    let mut sim = felis_sim::Simulation::new(p).unwrap();
+    let k = sim
+        .neuron_names()
+        .iter()
+        .position(|n| n == "left/npg/E/PF")
+        .unwrap();
+    sim.set_psi(0.25).unwrap();
+    (0..steps)
+        .map(|_| {
+            sim.step();
+            let o = sim.observe();
+            (o.neurons[k], o.legs[0].muscles[0].x)
+        })
+        .collect()
+}
+
 #[test]
 fn the_afferents_read_through_their_calibration() {
     // cat-leg-cal's IP offset (+0.15) lifts x_IP from about 0.70 to 0.85 for the sensory
     // neurons, past PF of E's offset 0.8: the PEP sensor fires in the first stance, while
     // on cat-leg (read as it is) it stays silent. The body is the same.
-    use felis_sim::Simulation;
     let cal = ParamSet::named("cat-leg-cal").unwrap();
     let offset = cal.controller.afferents["IP"]
         .length_offset
@@ -153,20 +171,8 @@ fn the_afferents_read_through_their_calibration() {
     assert!((offset - 0.149).abs() < 0.01, "{offset}");
     let mut plain = cal.clone();
     plain.controller.afferents.clear();
-    let pf_e = |p: ParamSet| {
-        let mut sim = Simulation::new(p).unwrap();
-        let k = sim
-            .neuron_names()
-            .iter()
-            .position(|n| n == "left/npg/E/PF")
-            .unwrap();
-        sim.set_psi(0.25).unwrap();
-        for _ in 0..80 {
-            sim.step();
-        }
-        (sim.observe().neurons[k], sim.observe().legs[0].muscles[0].x)
-    };
-    let ((on, x_on), (off, x_off)) = (pf_e(cal), pf_e(plain));
+    let last = |p: ParamSet| *pf_e(p, 80).last().unwrap();
+    let ((on, x_on), (off, x_off)) = (last(cal), last(plain));
     assert!(on > 0.05, "calibrated PF of E {on} at x_IP {x_on}");
     assert_eq!(off, 0.0, "uncalibrated PF of E {off} at x_IP {x_off}");
 }
@@ -176,7 +182,6 @@ fn the_pep_threshold_moves_with_ips_neutral_length() {
     // E/PF's relative_to r moves Table 3's s_off by the body's neutral x_IP (x0 on constant
     // arms) minus r: the same run as s_off moved by hand. Ignoring it leaves s_off at 0.8.
     use felis_sim::params::P;
-    use felis_sim::Simulation;
     let base = ParamSet::named("physio-p10").unwrap();
     let x0 = base.body.muscles.as_array()[0].x0.as_ref().unwrap().value;
     let reference = P {
@@ -200,22 +205,13 @@ fn the_pep_threshold_moves_with_ips_neutral_length() {
         .unwrap()
         .s_off
         .value = 0.8 + x0 - 0.85;
-    let pf_e = |p: ParamSet| {
-        let mut sim = Simulation::new(p).unwrap();
-        let k = sim
-            .neuron_names()
-            .iter()
-            .position(|n| n == "left/npg/E/PF")
-            .unwrap();
-        sim.set_psi(0.25).unwrap();
-        (0..4000)
-            .map(|_| {
-                sim.step();
-                sim.observe().neurons[k]
-            })
-            .collect::<Vec<f64>>()
+    let trace = |p: ParamSet| {
+        pf_e(p, 4000)
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect::<Vec<_>>()
     };
-    let (r, h, b) = (pf_e(relative), pf_e(by_hand), pf_e(base));
+    let (r, h, b) = (trace(relative), trace(by_hand), trace(base));
     let worst = r
         .iter()
         .zip(&h)
