@@ -23,7 +23,7 @@ use crate::controller::{LegController, Phase};
 use crate::gait::Gait;
 use crate::mechanics::{LegSample, Mechanics, MechanicsReport};
 use crate::muscle::{Fibres, MuscleSet, MuscleState};
-use crate::network::Sensors;
+use crate::network::{Sensors, Signal};
 use crate::params::{ParamError, ParamSet};
 use input::{check_psi, check_ramp};
 
@@ -110,11 +110,7 @@ fn thresholds_on_body(
     let mut c = c.clone();
     let neutral = muscles.neutral_lengths();
     for sn in c.npg.sensory.values_mut() {
-        let (Some(r), Some(m)) = (&sn.relative_to, sn.signal.strip_prefix("x_")) else {
-            continue;
-        };
-        if let Some(m) = Muscle::parse(m) {
-            let i = m.index();
+        if let (Some(r), Some(Signal::Length(i))) = (&sn.relative_to, Signal::parse(&sn.signal)) {
             sn.s_off.value += neutral[i] + afferents[i].0 - r.value;
         }
     }
