@@ -328,77 +328,106 @@ impl Recording {
     /// (`rerun_log` logs the same `CHANNELS`), `t` to the nanosecond of its `sim_time`, and
     /// a column per neuron it traced.
     pub fn traces(&self) -> Result<Table> {
-        traces(&self.path, &self.engine)
+        use arrow_array::cast::AsArray;
+        use arrow_array::types::{DurationNanosecondType, Float64Type, Int64Type};
+        use arrow_array::Array;
+        let (path, engine) = (self.path.as_path(), &self.engine);
+        let at = |e: String| anyhow::anyhow!("{}: {e}", path.display());
+        let (neurons, sources) = trace_sources(engine)?;
+        let mut table = Table {
+            columns: trace_columns(&neurons),
+            metadata: Vec::new(),
+        };
+        let handle = trace_query(engine, &sources);
+        let (t_col, step_col, cols) = trace_positions(&handle, &sources).map_err(at)?;
+        // The first step that lacks a channel, and which: a file whose last writes failed (a
+        // full disk) ends in such steps, and the table stops before them; a gap followed by
+        // whole steps again is an error.
+        let mut cut: Option<(i64, String)> = None;
+        for batch in handle.into_batch_iter() {
+            let ts = batch.column(t_col).as_primitive::<DurationNanosecondType>();
+            let steps = batch.column(step_col).as_primitive::<Int64Type>();
+            'rows: for row in 0..batch.num_rows() {
+                let mut values = Vec::with_capacity(cols.len());
+                for (&c, (e, k)) in cols.iter().zip(&sources) {
+                    let list = batch.column(c).as_list::<i32>();
+                    if list.is_null(row) {
+                        cut.get_or_insert((steps.value(row), e.clone()));
+                        continue 'rows;
+                    }
+                    let v = list.value(row);
+                    let v = v.as_primitive::<Float64Type>();
+                    if *k >= v.len() {
+                        return Err(at(format!("{e} has {} values, not {}", v.len(), k + 1)));
+                    }
+                    values.push(v.value(*k));
+                }
+                if let Some((step, e)) = &cut {
+                    return Err(at(format!(
+                        "step {step} has no {e}, but step {} is whole",
+                        steps.value(row)
+                    )));
+                }
+                let mut values = values.into_iter();
+                for (i, col) in table.columns.iter_mut().enumerate() {
+                    match (&mut col.data, i) {
+                        (Data::F64(v), 0) => v.push(ts.value(row) as f64 * 1e-9),
+                        (Data::U64(v), _) => v.push(steps.value(row) as u64),
+                        (Data::F64(v), _) => v.push(values.next().expect("a value per column")),
+                        (Data::Bool(_) | Data::Text(_), _) => {
+                            unreachable!("a trace has only numbers")
+                        }
+                    }
+                }
+            }
+        }
+        if let Some((step, e)) = cut {
+            table
+                .metadata
+                .push(("felis.cut_at_step".into(), step.to_string()));
+            eprintln!(
+                "felis: {}: from step {step} on the recording lacks {e} (its last writes failed); the table ends before it",
+                path.display()
+            );
+        }
+        Ok(table)
     }
 
     /// A text property (`rerun_log::describe_recording`): `field` of the
     /// `__properties/ENTITY` entity, as `params`' `name` and `hash`.
     pub fn property(&self, entity: &str, field: &str) -> Result<String> {
-        property(&self.path, &self.engine, entity, field)
-    }
-}
-
-fn traces(path: &std::path::Path, engine: &Engine) -> Result<Table> {
-    use arrow_array::cast::AsArray;
-    use arrow_array::types::{DurationNanosecondType, Float64Type, Int64Type};
-    use arrow_array::Array;
-    let at = |e: String| anyhow::anyhow!("{}: {e}", path.display());
-    let (neurons, sources) = trace_sources(engine)?;
-    let mut table = Table {
-        columns: trace_columns(&neurons),
-        metadata: Vec::new(),
-    };
-    let handle = trace_query(engine, &sources);
-    let (t_col, step_col, cols) = trace_positions(&handle, &sources).map_err(at)?;
-    // The first step that lacks a channel, and which: a file whose last writes failed (a
-    // full disk) ends in such steps, and the table stops before them; a gap followed by
-    // whole steps again is an error.
-    let mut cut: Option<(i64, String)> = None;
-    for batch in handle.into_batch_iter() {
-        let ts = batch.column(t_col).as_primitive::<DurationNanosecondType>();
-        let steps = batch.column(step_col).as_primitive::<Int64Type>();
-        'rows: for row in 0..batch.num_rows() {
-            let mut values = Vec::with_capacity(cols.len());
-            for (&c, (e, k)) in cols.iter().zip(&sources) {
-                let list = batch.column(c).as_list::<i32>();
-                if list.is_null(row) {
-                    cut.get_or_insert((steps.value(row), e.clone()));
-                    continue 'rows;
-                }
-                let v = list.value(row);
-                let v = v.as_primitive::<Float64Type>();
-                if *k >= v.len() {
-                    return Err(at(format!("{e} has {} values, not {}", v.len(), k + 1)));
-                }
-                values.push(v.value(*k));
-            }
-            if let Some((step, e)) = &cut {
-                return Err(at(format!(
-                    "step {step} has no {e}, but step {} is whole",
-                    steps.value(row)
-                )));
-            }
-            let mut values = values.into_iter();
-            for (i, col) in table.columns.iter_mut().enumerate() {
-                match (&mut col.data, i) {
-                    (Data::F64(v), 0) => v.push(ts.value(row) as f64 * 1e-9),
-                    (Data::U64(v), _) => v.push(steps.value(row) as u64),
-                    (Data::F64(v), _) => v.push(values.next().expect("a value per column")),
-                    (Data::Bool(_) | Data::Text(_), _) => unreachable!("a trace has only numbers"),
-                }
-            }
+        use arrow_array::cast::AsArray;
+        use arrow_array::Array;
+        use rerun::dataframe::external::re_chunk_store::ColumnDescriptor;
+        use rerun::dataframe::{EntityPath, QueryExpression, ViewContentsSelector};
+        let (path, engine) = (self.path.as_path(), &self.engine);
+        let missing = || anyhow::anyhow!("{}: no property {entity}.{field}", path.display());
+        let contents = [(
+            EntityPath::parse_forgiving(&format!("__properties/{entity}")),
+            None,
+        )];
+        // No index: the static data alone, one row.
+        let mut handle = engine.query(QueryExpression {
+            view_contents: Some(ViewContentsSelector(contents.into_iter().collect())),
+            ..Default::default()
+        });
+        let column = handle
+            .selected_contents()
+            .iter()
+            .find_map(|(i, d)| match d {
+                ColumnDescriptor::Component(c) if c.component.as_str().ends_with(field) => Some(*i),
+                _ => None,
+            })
+            .ok_or_else(missing)?;
+        let row = handle.next_row().ok_or_else(missing)?;
+        let list = row[column].as_list::<i32>();
+        if list.is_empty() || list.is_null(0) {
+            return Err(missing());
         }
+        let v = list.value(0);
+        let v = v.as_string::<i32>();
+        Ok(v.value(0).to_string())
     }
-    if let Some((step, e)) = cut {
-        table
-            .metadata
-            .push(("felis.cut_at_step".into(), step.to_string()));
-        eprintln!(
-            "felis: {}: from step {step} on the recording lacks {e} (its last writes failed); the table ends before it",
-            path.display()
-        );
-    }
-    Ok(table)
 }
 
 /// Where each trace column after `t` and `step` comes from in a recording, (entity, index
@@ -495,39 +524,6 @@ fn trace_positions(
         })
         .collect::<Result<_, _>>()?;
     Ok((t_col, step_col, cols))
-}
-
-fn property(path: &std::path::Path, engine: &Engine, entity: &str, field: &str) -> Result<String> {
-    use arrow_array::cast::AsArray;
-    use arrow_array::Array;
-    use rerun::dataframe::external::re_chunk_store::ColumnDescriptor;
-    use rerun::dataframe::{EntityPath, QueryExpression, ViewContentsSelector};
-    let missing = || anyhow::anyhow!("{}: no property {entity}.{field}", path.display());
-    let contents = [(
-        EntityPath::parse_forgiving(&format!("__properties/{entity}")),
-        None,
-    )];
-    // No index: the static data alone, one row.
-    let mut handle = engine.query(QueryExpression {
-        view_contents: Some(ViewContentsSelector(contents.into_iter().collect())),
-        ..Default::default()
-    });
-    let column = handle
-        .selected_contents()
-        .iter()
-        .find_map(|(i, d)| match d {
-            ColumnDescriptor::Component(c) if c.component.as_str().ends_with(field) => Some(*i),
-            _ => None,
-        })
-        .ok_or_else(missing)?;
-    let row = handle.next_row().ok_or_else(missing)?;
-    let list = row[column].as_list::<i32>();
-    if list.is_empty() || list.is_null(0) {
-        return Err(missing());
-    }
-    let v = list.value(0);
-    let v = v.as_string::<i32>();
-    Ok(v.value(0).to_string())
 }
 
 /// The static series names of a plotted entity (`SeriesLines:names`), as logged by
